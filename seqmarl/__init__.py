@@ -1,0 +1,28 @@
+"""seqmarl: cooperative multi-agent RL as a reduction to single-agent RL.
+
+The sequential transformation turns any PettingZoo env into a Gymnasium env in which one
+learner picks the agents' actions one after another, so that unmodified Stable-Baselines3
+algorithms (PPO, A2C, DQN, QR-DQN, MaskablePPO...) keep their single-agent guarantees.
+"""
+
+from seqmarl.joint import JointPolicy, evaluate_joint
+from seqmarl.sequential import (
+    EpisodeOverError,
+    SequentialEncoder,
+    SequentialEnv,
+    make_sequential_vec_env,
+    transformed_gamma,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "EpisodeOverError",
+    "JointPolicy",
+    "SequentialEncoder",
+    "SequentialEnv",
+    "__version__",
+    "evaluate_joint",
+    "make_sequential_vec_env",
+    "transformed_gamma",
+]

@@ -1,0 +1,75 @@
+"""Vectorized sequential envs for Stable-Baselines3."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+
+from seqmarl.sequential.env import SequentialEnv, as_parallel_env
+
+
+def make_sequential_vec_env(
+    env_fn: Callable[[], Any],
+    n_envs: int = 1,
+    seed: int | None = None,
+    vec_env_cls: type[DummyVecEnv] | type[SubprocVecEnv] | None = None,
+    wrapper_kwargs: dict[str, Any] | None = None,
+    vec_env_kwargs: dict[str, Any] | None = None,
+    monitor_dir: str | None = None,
+) -> VecEnv:
+    """``n_envs`` copies of ``SequentialEnv(env_fn())`` in an SB3 VecEnv, like SB3's ``make_vec_env``.
+
+    Each copy is wrapped in SB3's ``Monitor``, so ``ep_rew_mean`` is the team return and
+    ``ep_len_mean`` counts sub-steps.
+
+    .. code-block:: python
+
+        vec_env = make_sequential_vec_env(lambda: simple_spread_v3.parallel_env(), n_envs=8, seed=0)
+        model = PPO("MlpPolicy", vec_env, gamma=transformed_gamma(0.99, 3))
+
+    :param env_fn: a factory returning a *new* PettingZoo env on every call.
+    :param n_envs: number of env copies.
+    :param seed: copy ``i`` is reset with ``seed + i`` on the first reset.
+    :param vec_env_cls: ``DummyVecEnv`` (default) or ``SubprocVecEnv``.
+    :param wrapper_kwargs: options of :class:`SequentialEnv` (``order``, ``team_reward``...).
+    :param vec_env_kwargs: keyword arguments of the VecEnv class.
+    :param monitor_dir: where ``Monitor`` writes its CSV files (``None``: not written).
+    :return: the VecEnv.
+    """
+    if not callable(env_fn):
+        raise TypeError(
+            f"env_fn must be a factory that builds a new PettingZoo env, got {type(env_fn).__name__}: "
+            "pass e.g. `lambda: my_module.parallel_env()`."
+        )
+    if n_envs < 1:
+        raise ValueError(f"n_envs must be at least 1, got {n_envs}.")
+    wrapper_kwargs = wrapper_kwargs or {}
+    # Identities of the PettingZoo envs built in this process: DummyVecEnv's own check cannot see
+    # them, because SequentialEnv is its own `unwrapped`.
+    seen: set[int] = set()
+
+    def make(rank: int) -> Callable[[], Monitor]:
+        def _init() -> Monitor:
+            par_env = as_parallel_env(env_fn())
+            if id(par_env) in seen:
+                raise ValueError(
+                    "env_fn returned the same PettingZoo env instance twice; every copy needs its own "
+                    "env. Pass a factory that builds a new one, e.g. `lambda: module.parallel_env()`."
+                )
+            seen.add(id(par_env))
+            env = SequentialEnv(par_env, **wrapper_kwargs)
+            if seed is not None:
+                env.action_space.seed(seed + rank)
+            filename = None if monitor_dir is None else f"{monitor_dir}/{rank}"
+            return Monitor(env, filename=filename)
+
+        return _init
+
+    cls = DummyVecEnv if vec_env_cls is None else vec_env_cls
+    vec_env = cls([make(i) for i in range(n_envs)], **(vec_env_kwargs or {}))
+    if seed is not None:
+        vec_env.seed(seed)
+    return vec_env

@@ -1,0 +1,148 @@
+"""A configurable PettingZoo env for testing the wrapper's semantics one by one.
+
+It records every joint action it receives, so tests can check exactly what the wrapper sent.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+
+class ToyEnv(ParallelEnv):
+    """Agents ``a0..a{n-1}``; observations are seeded samples of each agent's space.
+
+    :param n_agents: number of agents.
+    :param action_spaces: per-agent action spaces (default ``Discrete(3)`` each).
+    :param observation_spaces: per-agent observation spaces (default ``Box(-1, 1, (2,))`` each).
+    :param episode_length: real steps until every remaining agent ends.
+    :param truncate: end the episode by truncation (time limit) instead of termination.
+    :param departures: ``{agent: real step}`` at which that agent terminates early.
+    :param reward_fn: ``(t, actions) -> {agent: reward}``; default: every agent gets ``t``.
+    :param mask_fn: ``(agent, t) -> mask`` of valid actions, put in infos (``mask_in="info"``) or in
+        a ``Dict(observation, action_mask)`` observation (``mask_in="obs"``).
+    :param with_state: provide ``state()`` / ``state_space``.
+    """
+
+    metadata = {"name": "toy_v0", "render_modes": ["ansi"]}
+
+    def __init__(
+        self,
+        n_agents: int = 3,
+        action_spaces: dict[str, spaces.Space] | None = None,
+        observation_spaces: dict[str, spaces.Space] | None = None,
+        episode_length: int = 4,
+        truncate: bool = False,
+        departures: dict[str, int] | None = None,
+        reward_fn: Callable[[int, dict[str, Any]], dict[str, float]] | None = None,
+        mask_fn: Callable[[str, int], np.ndarray] | None = None,
+        mask_in: str = "info",
+        with_state: bool = False,
+        render_mode: str | None = None,
+    ) -> None:
+        self.possible_agents = [f"a{i}" for i in range(n_agents)]
+        self._action_spaces = action_spaces or {a: spaces.Discrete(3) for a in self.possible_agents}
+        own = observation_spaces or {
+            a: spaces.Box(-1.0, 1.0, (2,), dtype=np.float32) for a in self.possible_agents
+        }
+        self._own_spaces = own
+        self.mask_fn, self.mask_in = mask_fn, mask_in
+        if mask_fn is not None and mask_in == "obs":
+            self._observation_spaces: dict[str, spaces.Space] = {
+                a: spaces.Dict(
+                    {
+                        "observation": own[a],
+                        "action_mask": spaces.MultiBinary(int(self._action_spaces[a].n)),  # type: ignore[attr-defined]
+                    }
+                )
+                for a in self.possible_agents
+            }
+        else:
+            self._observation_spaces = dict(own)
+        self.episode_length = episode_length
+        self.truncate = truncate
+        self.departures = departures or {}
+        self.reward_fn = reward_fn
+        self.render_mode = render_mode
+        if with_state:
+            self.state_space = spaces.Box(0.0, float(episode_length), (1,), dtype=np.float32)
+        self.received: list[dict[str, Any]] = []
+        self.reset_calls: list[tuple[int | None, dict | None]] = []
+        self.closed = False
+        self.t = 0
+        self.agents: list[str] = []
+
+    def observation_space(self, agent: str) -> spaces.Space:
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Space:
+        return self._action_spaces[agent]
+
+    def state(self) -> np.ndarray:
+        if not hasattr(self, "state_space"):
+            raise AttributeError("no state")
+        return np.array([self.t], dtype=np.float32)
+
+    def _observe(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        observations: dict[str, Any] = {}
+        infos: dict[str, Any] = {}
+        for agent in self.agents:
+            own = self._own_spaces[agent].sample()
+            infos[agent] = {"t": self.t}
+            if self.mask_fn is not None:
+                mask = np.asarray(self.mask_fn(agent, self.t), dtype=np.int8)
+                if self.mask_in == "obs":
+                    observations[agent] = {"observation": own, "action_mask": mask}
+                    continue
+                infos[agent]["action_mask"] = mask
+            observations[agent] = own
+        return observations, infos
+
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        self.reset_calls.append((seed, options))
+        if seed is not None:
+            for i, agent in enumerate(self.possible_agents):
+                self._own_spaces[agent].seed(seed + i)
+        self.t = 0
+        self.agents = list(self.possible_agents)
+        return self._observe()
+
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        if set(actions) != set(self.agents):
+            raise AssertionError(f"expected actions for {self.agents}, got {sorted(actions)}")
+        for agent, action in actions.items():
+            if not self._action_spaces[agent].contains(action):
+                raise AssertionError(f"{agent} got {action!r} outside {self._action_spaces[agent]}")
+        self.received.append(dict(actions))
+        self.t += 1
+        if self.reward_fn is not None:
+            rewards = self.reward_fn(self.t, actions)
+        else:
+            rewards = {agent: float(self.t) for agent in self.agents}
+        done = self.t >= self.episode_length
+        terminations = {
+            a: (not self.truncate and done) or self.departures.get(a) == self.t for a in self.agents
+        }
+        truncations = {a: self.truncate and done and not terminations[a] for a in self.agents}
+        self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
+        observations, infos = self._observe()
+        # Final observations of the agents that just left, as PettingZoo envs usually return them.
+        for agent in terminations:
+            if agent not in observations:
+                own = self._own_spaces[agent].sample()
+                if self.mask_fn is not None and self.mask_in == "obs":
+                    n = int(self._action_spaces[agent].n)  # type: ignore[attr-defined]
+                    own = {"observation": own, "action_mask": np.ones(n, dtype=np.int8)}
+                observations[agent] = own
+                infos[agent] = {"t": self.t}
+        return observations, rewards, terminations, truncations, infos
+
+    def render(self) -> str:
+        return f"t={self.t}"
+
+    def close(self) -> None:
+        self.closed = True
