@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from typing import Any
 
@@ -47,6 +48,8 @@ def make_sequential_vec_env(
     if n_envs < 1:
         raise ValueError(f"n_envs must be at least 1, got {n_envs}.")
     wrapper_kwargs = wrapper_kwargs or {}
+    if monitor_dir is not None:
+        os.makedirs(monitor_dir, exist_ok=True)
     # Identities of the PettingZoo envs built in this process: DummyVecEnv's own check cannot see
     # them, because SequentialEnv is its own `unwrapped`.
     seen: set[int] = set()
@@ -63,7 +66,7 @@ def make_sequential_vec_env(
             env = SequentialEnv(par_env, **wrapper_kwargs)
             if seed is not None:
                 env.action_space.seed(seed + rank)
-            filename = None if monitor_dir is None else f"{monitor_dir}/{rank}"
+            filename = None if monitor_dir is None else os.path.join(monitor_dir, str(rank))
             return Monitor(env, filename=filename)
 
         return _init

@@ -1,0 +1,142 @@
+"""String ids for the environments seqmarl ships, plus any module of the optional ``mpe2`` package.
+
+.. code-block:: python
+
+    from seqmarl.envs import make, registered_ids
+    env = make("matrix-multitask")                  # the paper's 10-task matrix game
+    env = make("mpe2/simple_spread_v3", N=3)        # any mpe2 module, via its parallel_env()
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+import importlib.util
+import pkgutil
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from pettingzoo import ParallelEnv
+
+from .matrix_game import MatrixGame
+from .presets import CLIMBING, HETERO, MULTITASK_MATRICES, RISKY3, TABLE1, TABLE3, TABLE5, penalty
+
+__all__ = ["EnvFactory", "make", "register", "registered_ids"]
+
+EnvFactory = Callable[..., ParallelEnv]
+"""Anything called with the keyword arguments of :func:`make` that returns a ``ParallelEnv``."""
+
+MPE2_PREFIX = "mpe2/"
+_MPE2_HINT = (
+    'mpe2 environments need the optional mpe2 package: pip install mpe2 (or pip install "seqmarl[envs]").'
+)
+_REGISTRY: dict[str, EnvFactory] = {}
+
+
+def register(env_id: str, factory: EnvFactory, overwrite: bool = False) -> None:
+    """Make ``factory`` available as ``make(env_id, **kwargs)``.
+
+    :param env_id: the id; ids under ``"mpe2/"`` registered here take precedence over mpe2 modules.
+    :param factory: callable taking the keyword arguments of :func:`make` and returning the env.
+    :param overwrite: replace an existing registration instead of raising.
+    """
+    if not isinstance(env_id, str) or not env_id.strip():
+        raise TypeError(f"env_id must be a non-empty string, got {env_id!r}.")
+    if not callable(factory):
+        raise TypeError(f"factory for {env_id!r} must be callable (a class or function), got {factory!r}.")
+    if env_id in _REGISTRY and not overwrite:
+        raise ValueError(f"{env_id!r} is already registered; pass overwrite=True to replace it.")
+    _REGISTRY[env_id] = factory
+
+
+def registered_ids() -> list[str]:
+    """:return: every id :func:`make` accepts, sorted; mpe2 ids are listed when mpe2 is installed."""
+    return sorted(set(_REGISTRY) | {MPE2_PREFIX + name for name in _mpe2_modules()})
+
+
+def make(env_id: str, **kwargs: Any) -> ParallelEnv:
+    """Build a registered environment.
+
+    :param env_id: a registered id (see :func:`registered_ids`) or ``"mpe2/<module>"``.
+    :param kwargs: passed to the factory, e.g. ``episode_length=5`` or ``render_mode="ansi"``.
+    :return: a fresh PettingZoo ``ParallelEnv``.
+    """
+    if not isinstance(env_id, str):
+        raise TypeError(f"env_id must be a string such as 'matrix-multitask', got {env_id!r}.")
+    if env_id in _REGISTRY:
+        return _REGISTRY[env_id](**kwargs)
+    if env_id.startswith(MPE2_PREFIX):
+        return _make_mpe2(env_id[len(MPE2_PREFIX) :], **kwargs)
+    raise ValueError(_unknown_id_message(env_id, registered_ids()))
+
+
+def _unknown_id_message(env_id: str, known: list[str]) -> str:
+    close = difflib.get_close_matches(env_id, known, n=3, cutoff=0.6)
+    hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+    return f"Unknown environment id {env_id!r}.{hint} Registered ids: {', '.join(known)}."
+
+
+def _mpe2_modules() -> list[str]:
+    # find_spec on a top-level name does not import it, so listing ids stays cheap and never
+    # fails when mpe2 is absent or broken.
+    spec = importlib.util.find_spec("mpe2")
+    if spec is None or not spec.submodule_search_locations:
+        return []
+    names = (m.name for m in pkgutil.iter_modules(spec.submodule_search_locations))
+    return sorted(n for n in names if not n.startswith("_") and n != "all_modules")
+
+
+def _make_mpe2(name: str, **kwargs: Any) -> ParallelEnv:
+    try:
+        importlib.import_module("mpe2")
+    except ImportError as exc:
+        raise ImportError(_MPE2_HINT) from exc
+    if not name.isidentifier() or name.startswith("_"):
+        raise ValueError(_unknown_id_message(MPE2_PREFIX + name, registered_ids()))
+    try:
+        module = importlib.import_module(f"mpe2.{name}")
+    except ModuleNotFoundError as exc:
+        if exc.name != f"mpe2.{name}":
+            raise  # the module exists but one of its own imports is missing
+        raise ValueError(_unknown_id_message(MPE2_PREFIX + name, registered_ids())) from exc
+    if not hasattr(module, "parallel_env"):
+        raise ValueError(f"mpe2.{name} has no parallel_env(); use an env module such as simple_spread_v3.")
+    return module.parallel_env(**kwargs)
+
+
+def _matrix_factory(env_id: str, payoffs: Any, **defaults: Any) -> EnvFactory:
+    def factory(**kwargs: Any) -> MatrixGame:
+        return MatrixGame(payoffs, **{"name": env_id, **defaults, **kwargs})
+
+    factory.__doc__ = f"Build {env_id!r}, a :class:`MatrixGame`; keyword arguments override {defaults}."
+    return factory
+
+
+def _penalty_factory(k: float = -100.0, **kwargs: Any) -> MatrixGame:
+    """Build ``"matrix-penalty"``: the penalty game with miscoordination penalty ``k``."""
+    return MatrixGame(penalty(k), **{"name": "matrix-penalty", **kwargs})
+
+
+def _register_builtins() -> None:
+    presets: dict[str, np.ndarray | tuple[np.ndarray, ...]] = {
+        "matrix-multitask": MULTITASK_MATRICES,
+        "matrix-table1": TABLE1,
+        "matrix-table3": TABLE3,
+        "matrix-table5": TABLE5,
+        "matrix-climbing": CLIMBING,
+        "matrix-risky3": RISKY3,
+        "matrix-hetero": HETERO,
+    }
+    for env_id, payoffs in presets.items():
+        register(env_id, _matrix_factory(env_id, payoffs))
+    register("matrix-penalty", _penalty_factory)
+    # The paper's "Markov game" (Appendix B.6): the multi-task matrices with the next task
+    # drawn uniformly after each of 10 moves.
+    register(
+        "matrix-markov",
+        _matrix_factory("matrix-markov", MULTITASK_MATRICES, task_transitions="uniform", episode_length=10),
+    )
+
+
+_register_builtins()
