@@ -51,9 +51,7 @@ class JointPolicy:
     :param wrapper_kwargs: ``SequentialEnv`` options when ``env`` is a PettingZoo env.
     """
 
-    def __init__(
-        self, model: BaseAlgorithm, env: Any, seed: int | None = None, **wrapper_kwargs: Any
-    ) -> None:
+    def __init__(self, model: BaseAlgorithm, env: Any, seed: int | None = None, **wrapper_kwargs: Any) -> None:
         if isinstance(env, SequentialEnv):
             if wrapper_kwargs:
                 raise ValueError(
@@ -97,7 +95,7 @@ class JointPolicy:
         """Start a round for the given raw observations (the live agents, in acting order)."""
         if self.encoder.includes_state and state is None:
             raise ValueError("This policy observes the global state: pass state=env.state().")
-        live = live_agents(self.encoder.agents, observations if agents is None else agents)
+        live = live_agents(self.encoder.agents, list(observations) if agents is None else agents)
         acting_order = draw_order(self._order_fn, live, self._rng) if order is None else list(order)
         return Round(self.encoder, acting_order, observations, infos, state)
 
@@ -120,7 +118,7 @@ class JointPolicy:
         """
         current = self.new_round(observations, infos, state, agents)
         while not current.complete:
-            kwargs = {"action_masks": current.action_mask()} if self._uses_masks else {}
+            kwargs: dict[str, Any] = {"action_masks": current.action_mask()} if self._uses_masks else {}
             action, _ = self.model.predict(current.observation(), deterministic=deterministic, **kwargs)
             current.act(action)
         return current.joint_action
@@ -156,7 +154,7 @@ class JointPolicy:
 
         :return: array of shape ``(k_1, ..., k_n)`` summing to 1.
         """
-        live = live_agents(self.encoder.agents, observations)
+        live = live_agents(self.encoder.agents, list(observations))
         if live != list(self.encoder.agents):
             raise ValueError("joint_action_probabilities() needs every possible agent to be live.")
         space_sizes = [self.encoder.agent_action_spaces[a] for a in live]
@@ -196,9 +194,7 @@ class JointPolicy:
             return result
         for choice, p in enumerate(self.action_probabilities(current)):
             if p > 0.0:
-                result += self._enumerate(
-                    observations, infos, state, order, [*prefix, choice], prob * p, shape
-                )
+                result += self._enumerate(observations, infos, state, order, [*prefix, choice], prob * p, shape)
         return result
 
 

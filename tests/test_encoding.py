@@ -78,8 +78,7 @@ def test_heterogeneous_observations_are_flattened_and_padded():
 
 def test_action_mask_observation_convention():
     obs_spaces = {
-        a: spaces.Dict({"observation": spaces.Box(0, 1, (2,)), "action_mask": spaces.MultiBinary(3)})
-        for a in AGENTS
+        a: spaces.Dict({"observation": spaces.Box(0, 1, (2,)), "action_mask": spaces.MultiBinary(3)}) for a in AGENTS
     }
     enc = make_encoder(observation_spaces=obs_spaces)
     assert enc.own_obs_dim == 2  # the mask is not part of the observation

@@ -271,9 +271,7 @@ def test_score_deterministic_hand_computed() -> None:
     np.testing.assert_allclose(multi.score_deterministic(constant_policy(multi, (0, 0))), corner)
     assert multi.score_deterministic(greedy_policy(multi)).sum() == 100.0
     markov = make("matrix-markov")
-    np.testing.assert_allclose(
-        markov.score_deterministic(greedy_policy(markov)), markov.optimal_task_values()
-    )
+    np.testing.assert_allclose(markov.score_deterministic(greedy_policy(markov)), markov.optimal_task_values())
 
 
 def test_score_stochastic_hand_computed() -> None:
@@ -340,9 +338,7 @@ def test_bad_actions_and_gamma() -> None:
         env.step({"player_0": 0})
     with pytest.raises(ValueError, match="not live agents"):
         env.step({"player_0": 0, "player_1": 0, "player_2": 0})
-    with pytest.raises(
-        ValueError, match=r"action of player_1 is 5, out of range; use an integer in \[0, 5\)"
-    ):
+    with pytest.raises(ValueError, match=r"action of player_1 is 5, out of range; use an integer in \[0, 5\)"):
         env.step({"player_0": 0, "player_1": 5})
     with pytest.raises(TypeError, match="must be an integer"):
         env.step({"player_0": 0.0, "player_1": 0})

@@ -26,7 +26,7 @@ def test_joint_policy_acts_exactly_as_the_wrapper(order):
         while True:
             order_this_round.append(wrapped.acting_agent)
             action, _ = model.predict(obs, deterministic=True)
-            obs, _, terminated, truncated, info = wrapped.step(action)
+            obs, _, _terminated, _truncated, info = wrapped.step(action)
             if info.get("round_end"):
                 break
         expected = info["joint_action"]
@@ -120,7 +120,7 @@ def test_state_must_be_given_when_observed():
     policy = JointPolicy(model, ToyEnv(with_state=True), include_state=True)
     env = ToyEnv(with_state=True)
     observations, _ = env.reset(seed=0)
-    with pytest.raises(ValueError, match="pass state=env.state"):
+    with pytest.raises(ValueError, match=r"pass state=env\.state"):
         policy.predict(observations)
     assert sorted(policy.predict(observations, state=env.state())) == ["a0", "a1", "a2"]
     mean, _ = evaluate_joint(policy, ToyEnv(with_state=True, episode_length=2), n_eval_episodes=1)

@@ -12,7 +12,7 @@ def rollout(vec_env, n_steps=12, seed=0):
     observations = [vec_env.reset()]
     for _ in range(n_steps):
         actions = rng.integers(0, 3, vec_env.num_envs)
-        obs, rewards, dones, infos = vec_env.step(actions)
+        obs, rewards, _dones, _infos = vec_env.step(actions)
         observations.append(obs)
         observations.append(rewards[:, None])
     return np.concatenate(observations, axis=-1)

@@ -46,9 +46,7 @@ class ToyEnv(ParallelEnv):
     ) -> None:
         self.possible_agents = [f"a{i}" for i in range(n_agents)]
         self._action_spaces = action_spaces or {a: spaces.Discrete(3) for a in self.possible_agents}
-        own = observation_spaces or {
-            a: spaces.Box(-1.0, 1.0, (2,), dtype=np.float32) for a in self.possible_agents
-        }
+        own = observation_spaces or {a: spaces.Box(-1.0, 1.0, (2,), dtype=np.float32) for a in self.possible_agents}
         self._own_spaces = own
         self.mask_fn, self.mask_in = mask_fn, mask_in
         if mask_fn is not None and mask_in == "obs":
@@ -124,9 +122,7 @@ class ToyEnv(ParallelEnv):
         else:
             rewards = {agent: float(self.t) for agent in self.agents}
         done = self.t >= self.episode_length
-        terminations = {
-            a: (not self.truncate and done) or self.departures.get(a) == self.t for a in self.agents
-        }
+        terminations = {a: (not self.truncate and done) or self.departures.get(a) == self.t for a in self.agents}
         truncations = {a: self.truncate and done and not terminations[a] for a in self.agents}
         self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
         observations, infos = self._observe()

@@ -76,9 +76,7 @@ def _as_distribution(values: npt.ArrayLike, shape: tuple[int, ...], what: str, a
         raise ValueError(f"{what} must contain finite, non-negative probabilities.")
     sums = array.sum(axis=-1)
     if not np.allclose(sums, 1.0, rtol=0.0, atol=atol):
-        raise ValueError(
-            f"{what} must sum to 1 over its last axis (sums: {np.round(sums, 6)}); normalise it."
-        )
+        raise ValueError(f"{what} must sum to 1 over its last axis (sums: {np.round(sums, 6)}); normalise it.")
     # Renormalise away the rounding the tolerance allowed, so sampling and values are exact.
     return array / sums[..., None]
 
@@ -160,9 +158,7 @@ class MatrixGame(ParallelEnv):
             transitions = np.eye(m)
         elif isinstance(task_transitions, str):
             if task_transitions != "uniform":
-                raise ValueError(
-                    f"Unknown task_transitions={task_transitions!r}; use None, 'uniform' or (M, M)."
-                )
+                raise ValueError(f"Unknown task_transitions={task_transitions!r}; use None, 'uniform' or (M, M).")
             transitions = np.full((m, m), 1.0 / m)
         else:
             transitions = _as_distribution(task_transitions, (m, m), "task_transitions", _CONFIG_ATOL)
@@ -294,9 +290,7 @@ class MatrixGame(ParallelEnv):
         :return: the text in ``"ansi"`` mode, ``None`` otherwise (``"human"`` prints it).
         """
         if self.render_mode is None:
-            gymnasium.logger.warn(
-                "render() needs a render_mode; create the env with render_mode='ansi' or 'human'."
-            )
+            gymnasium.logger.warn("render() needs a render_mode; create the env with render_mode='ansi' or 'human'.")
             return None
         text = self._render_text()
         if self.render_mode == "human":

@@ -28,9 +28,7 @@ EnvFactory = Callable[..., ParallelEnv]
 """Anything called with the keyword arguments of :func:`make` that returns a ``ParallelEnv``."""
 
 MPE2_PREFIX = "mpe2/"
-_MPE2_HINT = (
-    'mpe2 environments need the optional mpe2 package: pip install mpe2 (or pip install "seqmarl[envs]").'
-)
+_MPE2_HINT = 'mpe2 environments need the optional mpe2 package: pip install mpe2 (or pip install "seqmarl[envs]").'
 _REGISTRY: dict[str, EnvFactory] = {}
 
 

@@ -267,7 +267,7 @@ class SequentialEncoder:
         )
 
     def _init_box_actions(self) -> None:
-        dims = {a: int(s.shape[0]) for a, s in self.agent_action_spaces.items()}
+        dims = {a: int(s.shape[0]) for a, s in self.agent_action_spaces.items() if s.shape is not None}
         self._box_dims = dims
         self.action_encoding_dim = max(dims.values())
         self._action_encoding_low = -np.ones(self.action_encoding_dim)
@@ -371,9 +371,7 @@ class SequentialEncoder:
         agent_offset = 0
         for c, n in enumerate(nvec):
             start = self._component_offsets[c]
-            component = (
-                np.ones(n, dtype=bool) if env_mask is None else env_mask[agent_offset : agent_offset + n]
-            )
+            component = np.ones(n, dtype=bool) if env_mask is None else env_mask[agent_offset : agent_offset + n]
             if not component.any():
                 raise ValueError(
                     f"The env's action mask of agent {agent!r} allows no action at all "
@@ -442,12 +440,12 @@ class SequentialEncoder:
     def _validate_common_action(self, action: Any) -> np.ndarray:
         array = np.asarray(action)
         if self.action_kind == "box":
-            ok = array.shape == self.action_space.shape and np.all(np.isfinite(array))
+            ok = array.shape == self.action_space.shape and bool(np.all(np.isfinite(array)))
             ok = ok and bool(np.all(array >= -1.0) and np.all(array <= 1.0))
         else:
             array = array.reshape(-1)
-            integral = np.issubdtype(array.dtype, np.integer) or (
-                np.issubdtype(array.dtype, np.floating) and bool(np.all(np.mod(array, 1) == 0))
+            integral = bool(np.issubdtype(array.dtype, np.integer)) or (
+                bool(np.issubdtype(array.dtype, np.floating)) and bool(np.all(np.mod(array, 1) == 0))
             )
             ok = integral and array.size == len(self.common_nvec)
             ok = ok and bool(np.all(array >= 0) and np.all(array < self.common_nvec))

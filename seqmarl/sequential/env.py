@@ -196,9 +196,7 @@ class SequentialEnv(gym.Env):
     # ------------------------------------------------------------------ helpers
     def _new_round(self, live: list[str], observations: dict, infos: dict) -> Round:
         state = self.parallel_env.state() if self.encoder.includes_state else None
-        return Round(
-            self.encoder, draw_order(self._order_fn, live, self.np_random), observations, infos, state
-        )
+        return Round(self.encoder, draw_order(self._order_fn, live, self.np_random), observations, infos, state)
 
     def _final_observation(self, agent: str, observations: dict) -> Any:
         """Observation after the last round: the first agent of that round, nobody acted yet."""
@@ -207,8 +205,6 @@ class SequentialEnv(gym.Env):
         else:  # PettingZoo envs may omit departed agents' observations: a zero (in-bounds) stand-in
             bounds = self.encoder.flat_observation_space
             sl = self.encoder.layout["observation"]
-            own = np.clip(
-                np.zeros(self.encoder.own_obs_dim, dtype=np.float32), bounds.low[sl], bounds.high[sl]
-            )
+            own = np.clip(np.zeros(self.encoder.own_obs_dim, dtype=np.float32), bounds.low[sl], bounds.high[sl])
         state = self.encoder.flatten_state(self.parallel_env.state()) if self.encoder.includes_state else None
         return self.encoder.encode(own, self.encoder.agent_index[agent], self.encoder.empty_slots(), state)

@@ -132,9 +132,7 @@ class Round:
         self._masks: dict[str, np.ndarray] = {}
         for agent in self.order:
             own, obs_mask = encoder.own_observation(agent, observations[agent])
-            info_mask = (
-                infos.get(agent, {}).get("action_mask") if isinstance(infos.get(agent), Mapping) else None
-            )
+            info_mask = infos.get(agent, {}).get("action_mask") if isinstance(infos.get(agent), Mapping) else None
             env_mask = obs_mask
             if info_mask is not None:
                 info_mask = np.asarray(info_mask, dtype=bool)

@@ -1,0 +1,5 @@
+"""rl-zoo style experiment configuration for sequential training."""
+
+from seqmarl.zoo.hyperparams import ALGOS, ExperimentConfig, get_hyperparams, import_object, load_config
+
+__all__ = ["ALGOS", "ExperimentConfig", "get_hyperparams", "import_object", "load_config"]

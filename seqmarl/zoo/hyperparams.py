@@ -1,0 +1,234 @@
+"""rl-zoo style YAML hyperparameters for sequential training (``zoo_configs/<algo>.yml``).
+
+A file maps env ids to settings; a ``default`` entry, if present, is merged under every env id.
+Keys are SB3 constructor arguments, plus:
+
+``n_timesteps``        SB3 timesteps, i.e. **sub-steps** (``n_agents`` per real env step);
+``n_envs``             number of env copies;
+``env_kwargs``         keyword arguments of the env factory;
+``marl_gamma``         the multi-agent discount; becomes ``gamma = marl_gamma ** (1/n_agents)``;
+``order``, ``team_reward``, ``include_state``, ``observation_mode``, ``share_actions``
+                       :class:`~seqmarl.SequentialEnv` options;
+``callbacks``          a list of ``{dotted.path.Callback: {kwargs}}`` (or plain dotted paths).
+
+Schedules are written ``lin_3e-4`` (linear from 3e-4 to 0). Classes and functions inside
+``policy_kwargs`` (keys ending in ``_class`` or ``_fn``) are dotted import paths, e.g.
+``activation_fn: torch.nn.ReLU``: strings are imported, never evaluated.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib
+import inspect
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+from sb3_contrib import QRDQN, MaskablePPO
+from stable_baselines3 import A2C, DQN, PPO
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.utils import LinearSchedule
+
+from seqmarl.sequential.env import transformed_gamma
+
+ALGOS: dict[str, type[BaseAlgorithm]] = {
+    "a2c": A2C,
+    "dqn": DQN,
+    "ppo": PPO,
+    "ppo_mask": MaskablePPO,
+    "qrdqn": QRDQN,
+}
+
+WRAPPER_KEYS = ("order", "team_reward", "include_state", "observation_mode", "share_actions")
+SEQMARL_KEYS = ("n_timesteps", "n_envs", "env_kwargs", "marl_gamma", "callbacks", *WRAPPER_KEYS)
+
+
+def default_config_dir() -> Path:
+    """``$SEQMARL_CONFIG_DIR``, else the repository's ``zoo_configs/`` next to the package."""
+    env_dir = os.environ.get("SEQMARL_CONFIG_DIR")
+    return Path(env_dir) if env_dir else Path(__file__).resolve().parents[2] / "zoo_configs"
+
+
+@dataclass
+class ExperimentConfig:
+    """Everything one training run needs, resolved from a YAML entry.
+
+    :param algo: algorithm key (``"ppo"``, ``"dqn"``...).
+    :param env_id: env id of the entry.
+    :param algo_class: the SB3 / sb3-contrib class.
+    :param model_kwargs: ready-to-use constructor keyword arguments (``policy`` included).
+    :param n_timesteps: SB3 timesteps (sub-steps).
+    :param n_envs: number of env copies.
+    :param env_kwargs: keyword arguments of the env factory.
+    :param wrapper_kwargs: :class:`~seqmarl.SequentialEnv` options.
+    :param callbacks: instantiated training callbacks.
+    :param raw: the merged YAML entry as written (for logging it next to the run).
+    """
+
+    algo: str
+    env_id: str
+    algo_class: type[BaseAlgorithm]
+    model_kwargs: dict[str, Any]
+    n_timesteps: int
+    n_envs: int = 1
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    wrapper_kwargs: dict[str, Any] = field(default_factory=dict)
+    callbacks: list[BaseCallback] = field(default_factory=list)
+    raw: dict[str, Any] = field(default_factory=dict)
+
+
+def import_object(path: str) -> Any:
+    """Import ``package.module.attr`` (or ``package.module:attr``) without evaluating anything."""
+    if not isinstance(path, str) or not path:
+        raise TypeError(f"Expected a dotted import path, got {path!r}.")
+    module_name, sep, attr = path.partition(":")
+    if not sep:
+        module_name, _, attr = path.rpartition(".")
+    if not module_name or not attr:
+        raise ValueError(f"{path!r} is not a dotted import path like 'torch.nn.ReLU'.")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ValueError(f"Cannot import module {module_name!r} of {path!r}: {exc}") from exc
+    obj = module
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise ValueError(f"Module {module_name!r} has no attribute {attr!r} (from {path!r}).")
+        obj = getattr(obj, part)
+    return obj
+
+
+def parse_schedule(value: Any) -> Any:
+    """``"lin_3e-4"`` → a linear schedule from 3e-4 to 0; numbers pass through."""
+    if isinstance(value, str) and value.startswith("lin_"):
+        try:
+            start = float(value[len("lin_") :])
+        except ValueError as exc:
+            raise ValueError(f"Bad schedule {value!r}: write lin_<number>, e.g. lin_3e-4.") from exc
+        return LinearSchedule(start, 0.0, 1.0)
+    return value
+
+
+def _resolve_policy_kwargs(policy_kwargs: dict[str, Any]) -> dict[str, Any]:
+    resolved: dict[str, Any] = {}
+    for key, value in policy_kwargs.items():
+        if isinstance(value, dict):
+            resolved[key] = _resolve_policy_kwargs(value)
+        elif isinstance(value, str) and (key.endswith("_class") or key.endswith("_fn")):
+            resolved[key] = import_object(value)
+        else:
+            resolved[key] = value
+    return resolved
+
+
+def _build_callbacks(specs: list[Any]) -> list[BaseCallback]:
+    callbacks = []
+    for spec in specs:
+        kwargs: dict[str, Any]
+        if isinstance(spec, str):
+            path, kwargs = spec, {}
+        elif isinstance(spec, dict) and len(spec) == 1:
+            path, given = next(iter(spec.items()))
+            kwargs = dict(given or {})
+        else:
+            raise ValueError(f"A callback entry is a dotted path or {{path: {{kwargs}}}}, got {spec!r}.")
+        callbacks.append(import_object(path)(**kwargs))
+    return callbacks
+
+
+def load_entry(algo: str, env_id: str, config_dir: str | Path | None = None) -> dict[str, Any]:
+    """The merged YAML entry (``default`` under ``env_id``) of ``<config_dir>/<algo>.yml``."""
+    if algo not in ALGOS:
+        raise ValueError(f"Unknown algorithm {algo!r}; choose one of {sorted(ALGOS)}.")
+    path = Path(config_dir) if config_dir is not None else default_config_dir()
+    file = path / f"{algo}.yml"
+    if not file.is_file():
+        raise ValueError(f"No hyperparameter file {file}; create it or pass another config_dir.")
+    with file.open() as handle:
+        content = yaml.safe_load(handle) or {}
+    if env_id not in content:
+        known = sorted(k for k in content if k != "default")
+        raise ValueError(f"{file} has no entry for env {env_id!r}; it has {known}.")
+    entry = copy.deepcopy(content.get("default") or {})
+    entry.update(copy.deepcopy(content[env_id] or {}))
+    return entry
+
+
+def load_config(
+    algo: str,
+    env_id: str,
+    n_agents: int | None = None,
+    overrides: dict[str, Any] | None = None,
+    config_dir: str | Path | None = None,
+) -> ExperimentConfig:
+    """Resolve one YAML entry into an :class:`ExperimentConfig`.
+
+    :param algo: algorithm key of :data:`ALGOS`.
+    :param env_id: env id (a key of the YAML file).
+    :param n_agents: number of agents, needed when the entry sets ``marl_gamma``.
+    :param overrides: keys that replace the file's (as ``-params`` does on the command line).
+    :param config_dir: folder of the YAML files (default :func:`default_config_dir`).
+    :raises ValueError: for unknown keys or values, naming the key and how to fix it.
+    """
+    entry = load_entry(algo, env_id, config_dir)
+    entry.update(overrides or {})
+    raw = copy.deepcopy(entry)
+    algo_class = ALGOS[algo]
+
+    n_timesteps = int(float(entry.pop("n_timesteps", 100_000)))
+    n_envs = int(entry.pop("n_envs", 1))
+    env_kwargs = dict(entry.pop("env_kwargs", None) or {})
+    wrapper_kwargs = {key: entry.pop(key) for key in WRAPPER_KEYS if key in entry}
+    callbacks = _build_callbacks(list(entry.pop("callbacks", None) or []))
+    if "marl_gamma" in entry:
+        if "gamma" in entry:
+            raise ValueError("Set either `marl_gamma` (multi-agent discount) or `gamma` (per sub-step), not both.")
+        if n_agents is None:
+            raise ValueError("`marl_gamma` needs n_agents to compute gamma ** (1 / n_agents).")
+        entry["gamma"] = transformed_gamma(float(entry.pop("marl_gamma")), n_agents)
+
+    entry.setdefault("policy", "MlpPolicy")
+    for key in ("learning_rate", "clip_range", "clip_range_vf"):
+        if key in entry:
+            entry[key] = parse_schedule(entry[key])
+    if "policy_kwargs" in entry:
+        entry["policy_kwargs"] = _resolve_policy_kwargs(dict(entry["policy_kwargs"] or {}))
+
+    accepted = set(inspect.signature(algo_class.__init__).parameters) - {"self", "env"}
+    unknown = sorted(set(entry) - accepted)
+    if unknown:
+        raise ValueError(
+            f"{algo_class.__name__} does not accept {unknown} (entry {env_id!r} of {algo}.yml). "
+            f"Remove or rename them; seqmarl's own keys are {list(SEQMARL_KEYS)}."
+        )
+    return ExperimentConfig(
+        algo=algo,
+        env_id=env_id,
+        algo_class=algo_class,
+        model_kwargs=entry,
+        n_timesteps=n_timesteps,
+        n_envs=n_envs,
+        env_kwargs=env_kwargs,
+        wrapper_kwargs=wrapper_kwargs,
+        callbacks=callbacks,
+        raw=raw,
+    )
+
+
+def get_hyperparams(
+    algo: str, env_id: str, n_agents: int | None = None, config_dir: str | Path | None = None
+) -> dict[str, Any]:
+    """Ready-to-use constructor keyword arguments of ``algo`` for ``env_id``.
+
+    .. code-block:: python
+
+        kwargs = get_hyperparams("dqn", "matrix-multitask", n_agents=2)
+        model = DQN(env=vec_env, **kwargs)
+
+    See :func:`load_config` for the run settings that are not constructor arguments.
+    """
+    return load_config(algo, env_id, n_agents=n_agents, config_dir=config_dir).model_kwargs

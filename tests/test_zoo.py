@@ -1,0 +1,103 @@
+import pytest
+import torch as th
+from stable_baselines3 import DQN, PPO
+from stable_baselines3.common.callbacks import CheckpointCallback
+from stable_baselines3.common.utils import LinearSchedule
+
+from seqmarl import make_sequential_vec_env
+from seqmarl.envs import make
+from seqmarl.zoo import get_hyperparams, import_object, load_config
+
+
+def write(tmp_path, name, text):
+    (tmp_path / name).write_text(text)
+    return tmp_path
+
+
+def test_shipped_configs_build_models():
+    for algo in ("ppo", "dqn", "qrdqn", "a2c", "ppo_mask"):
+        config = load_config(algo, "default", n_agents=2)
+        vec_env = make_sequential_vec_env(lambda: make("matrix-table1"), n_envs=config.n_envs)
+        config.algo_class(env=vec_env, device="cpu", **config.model_kwargs)
+
+
+def test_multitask_entries_exist_for_the_q_learners():
+    kwargs = get_hyperparams("dqn", "matrix-multitask", n_agents=2)
+    assert kwargs["gamma"] == pytest.approx(0.99**0.5)
+    assert kwargs["policy"] == "MlpPolicy"
+    assert load_config("qrdqn", "matrix-multitask", n_agents=2).model_kwargs["policy_kwargs"]["n_quantiles"] == 25
+
+
+def test_default_is_merged_under_entries_and_keys_are_resolved(tmp_path):
+    write(
+        tmp_path,
+        "ppo.yml",
+        """
+default:
+  n_envs: 4
+  learning_rate: lin_3e-4
+game:
+  n_timesteps: 1e3
+  order: random
+  env_kwargs: {episode_length: 2}
+  policy_kwargs:
+    net_arch: [16]
+    activation_fn: torch.nn.ReLU
+  callbacks:
+    - stable_baselines3.common.callbacks.CheckpointCallback: {save_freq: 10, save_path: /tmp/x}
+""",
+    )
+    config = load_config("ppo", "game", n_agents=2, config_dir=tmp_path)
+    assert config.algo_class is PPO
+    assert config.n_envs == 4 and config.n_timesteps == 1000
+    assert config.wrapper_kwargs == {"order": "random"}
+    assert config.env_kwargs == {"episode_length": 2}
+    assert isinstance(config.model_kwargs["learning_rate"], LinearSchedule)
+    assert config.model_kwargs["learning_rate"](0.5) == pytest.approx(1.5e-4)
+    assert config.model_kwargs["policy_kwargs"] == {"net_arch": [16], "activation_fn": th.nn.ReLU}
+    assert isinstance(config.callbacks[0], CheckpointCallback)
+
+
+def test_overrides_replace_file_values(tmp_path):
+    write(tmp_path, "dqn.yml", "game: {learning_rate: 0.1, marl_gamma: 0.9}\n")
+    config = load_config("dqn", "game", n_agents=3, overrides={"learning_rate": 0.5}, config_dir=tmp_path)
+    assert config.algo_class is DQN
+    assert config.model_kwargs["learning_rate"] == 0.5
+    assert config.model_kwargs["gamma"] == pytest.approx(0.9 ** (1 / 3))
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("game: {not_a_param: 1}\n", r"does not accept \['not_a_param'\]"),
+        ("game: {marl_gamma: 0.9, gamma: 0.9}\n", "not both"),
+        ("game: {learning_rate: lin_abc}\n", "Bad schedule"),
+        ("game: {policy_kwargs: {activation_fn: torch.nn.NoSuchThing}}\n", "has no attribute"),
+        ("game: {callbacks: [[1, 2]]}\n", "dotted path"),
+        ("other: {}\n", "no entry for env 'game'"),
+    ],
+)
+def test_bad_entries_give_clear_errors(tmp_path, text, match):
+    write(tmp_path, "ppo.yml", text)
+    with pytest.raises(ValueError, match=match):
+        load_config("ppo", "game", n_agents=2, config_dir=tmp_path)
+
+
+def test_unknown_algo_and_missing_file(tmp_path):
+    with pytest.raises(ValueError, match="Unknown algorithm"):
+        load_config("sac_x", "game")
+    with pytest.raises(ValueError, match="No hyperparameter file"):
+        load_config("ppo", "game", config_dir=tmp_path)
+
+
+def test_marl_gamma_needs_n_agents(tmp_path):
+    write(tmp_path, "ppo.yml", "game: {marl_gamma: 0.9}\n")
+    with pytest.raises(ValueError, match="needs n_agents"):
+        load_config("ppo", "game", config_dir=tmp_path)
+
+
+def test_import_object_never_evaluates():
+    assert import_object("torch.nn.ReLU") is th.nn.ReLU
+    assert import_object("seqmarl.envs:make") is make
+    with pytest.raises(ValueError, match="Cannot import"):
+        import_object("__import__('os').system('true').x")
