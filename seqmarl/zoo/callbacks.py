@@ -82,3 +82,41 @@ class MatrixScoreCallback(BaseCallback):
         steps = real_env_steps(self)
         if not self.history or self.history[-1][0] != steps:
             self.history.append((steps, self.score()))
+
+
+class EntropyScheduleCallback(BaseCallback):
+    """Anneals PPO/A2C's ``ent_coef`` linearly from ``start`` to ``end`` over a fraction of training.
+
+    An entropy bonus keeps every agent exploring early; annealing it to ``end`` lets the
+    later agents of a round become (near-)greedy best responses, which is what the earlier
+    agents' advantages should be judged against.
+
+    :param start: entropy coefficient at the start of training.
+    :param end: entropy coefficient from ``end_fraction`` of training on.
+    :param end_fraction: fraction of ``total_timesteps`` over which to anneal.
+    """
+
+    def __init__(self, start: float, end: float = 0.0, end_fraction: float = 0.5, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if start < 0 or end < 0:
+            raise ValueError(f"Entropy coefficients must be >= 0, got start={start}, end={end}.")
+        if not 0.0 < end_fraction <= 1.0:
+            raise ValueError(f"end_fraction must be in (0, 1], got {end_fraction}.")
+        self.start, self.end, self.end_fraction = start, end, end_fraction
+        self._total = 1
+
+    def _on_training_start(self) -> None:
+        if not hasattr(self.model, "ent_coef") or not isinstance(self.model.ent_coef, float | int):
+            raise TypeError(
+                f"{type(self.model).__name__} has no numeric ent_coef to anneal; use it with PPO, A2C or MaskablePPO."
+            )
+        self._total = max(1, int(self.locals.get("total_timesteps", 1)))
+        self._update()
+
+    def _update(self) -> None:
+        progress = min(1.0, self.num_timesteps / (self._total * self.end_fraction))
+        self.model.ent_coef = self.start + (self.end - self.start) * progress  # type: ignore[attr-defined]
+
+    def _on_step(self) -> bool:
+        self._update()
+        return True
