@@ -10,6 +10,7 @@ from seqmarl.sequential import (
     EpisodeOverError,
     SequentialEncoder,
     SequentialEnv,
+    SequentialVecEnv,
     make_sequential_vec_env,
     transformed_gamma,
 )
@@ -21,6 +22,7 @@ __all__ = [
     "JointPolicy",
     "SequentialEncoder",
     "SequentialEnv",
+    "SequentialVecEnv",
     "__version__",
     "evaluate_joint",
     "make_sequential_vec_env",

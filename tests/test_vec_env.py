@@ -3,7 +3,7 @@ import pytest
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-from seqmarl import SequentialEnv, make_sequential_vec_env
+from seqmarl import SequentialEnv, SequentialVecEnv, make_sequential_vec_env
 from tests.toy_envs import ToyEnv
 
 
@@ -18,8 +18,16 @@ def rollout(vec_env, n_steps=12, seed=0):
     return np.concatenate(observations, axis=-1)
 
 
-def test_builds_monitored_sequential_envs():
+def test_builds_a_batched_sequential_vec_env_by_default():
     vec_env = make_sequential_vec_env(ToyEnv, n_envs=3, seed=0)
+    assert isinstance(vec_env, SequentialVecEnv) and vec_env.num_envs == 3
+    assert vec_env.env_is_wrapped(Monitor) == [True] * 3  # Monitor's episode statistics
+    assert vec_env.get_attr("n_agents") == [3, 3, 3]
+    assert len(vec_env.env_method("action_masks")) == 3
+
+
+def test_builds_monitored_sequential_envs_with_dummy_vec_env():
+    vec_env = make_sequential_vec_env(ToyEnv, n_envs=3, seed=0, vec_env_cls=DummyVecEnv)
     assert isinstance(vec_env, DummyVecEnv) and vec_env.num_envs == 3
     assert isinstance(vec_env.envs[0], Monitor)
     assert isinstance(vec_env.envs[0].unwrapped, SequentialEnv)
@@ -67,7 +75,8 @@ def test_bad_arguments():
 
 
 def test_subprocess_vec_env_gives_the_same_trajectories():
-    dummy = rollout(make_sequential_vec_env(ToyEnv, n_envs=2, seed=1))
+    dummy = rollout(make_sequential_vec_env(ToyEnv, n_envs=2, seed=1, vec_env_cls=DummyVecEnv))
+    np.testing.assert_array_equal(rollout(make_sequential_vec_env(ToyEnv, n_envs=2, seed=1)), dummy)
     subproc_env = make_sequential_vec_env(
         ToyEnv, n_envs=2, seed=1, vec_env_cls=SubprocVecEnv, vec_env_kwargs={"start_method": "fork"}
     )
@@ -77,8 +86,15 @@ def test_subprocess_vec_env_gives_the_same_trajectories():
         subproc_env.close()
 
 
-def test_monitor_dir_is_created(tmp_path):
-    vec_env = make_sequential_vec_env(ToyEnv, n_envs=2, monitor_dir=str(tmp_path / "monitor"))
+@pytest.mark.parametrize("vec_env_cls", [None, DummyVecEnv])
+def test_monitor_dir_is_created(tmp_path, vec_env_cls):
+    vec_env = make_sequential_vec_env(
+        lambda: ToyEnv(episode_length=1), n_envs=2, monitor_dir=str(tmp_path / "monitor"), vec_env_cls=vec_env_cls
+    )
     vec_env.reset()
+    for _ in range(3):
+        vec_env.step(np.array([0, 0]))
     vec_env.close()
     assert sorted(p.name for p in (tmp_path / "monitor").iterdir()) == ["0.monitor.csv", "1.monitor.csv"]
+    lines = (tmp_path / "monitor" / "0.monitor.csv").read_text().splitlines()
+    assert lines[1] == "r,l,t" and lines[2].startswith("1.0,3,")  # one episode: team return 1, 3 sub-steps

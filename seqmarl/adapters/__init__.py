@@ -1,0 +1,1 @@
+"""Adapters that feed other multi-agent simulators into seqmarl's sequential envs."""

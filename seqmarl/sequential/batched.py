@@ -1,0 +1,375 @@
+"""``SequentialVecEnv``: Algorithm 1 over a batch of multi-agent envs, as one SB3 ``VecEnv``.
+
+The same transformation as ``DummyVecEnv([Monitor(SequentialEnv(env)) ...])``, sub-step for
+sub-step (tested), without its per-copy Python work at every sub-step: the rounds of all copies
+live in arrays (acting position, own observations, previous-action slots, masks), and one call
+of :meth:`SequentialEncoder.encode` builds every copy's observation. Per-copy Python work is
+left where the PettingZoo API forces it: once per *real* step, to read the envs' dicts.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from stable_baselines3.common.monitor import Monitor, ResultsWriter
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
+
+from seqmarl.sequential.backends import EnvBatch, LocalEnvBatch, ResetResult, StepResult, SubprocEnvBatch
+from seqmarl.sequential.batched_actions import BatchedActionMap
+from seqmarl.sequential.encoding import ObservationMode, SequentialEncoder
+from seqmarl.sequential.round import (
+    Order,
+    TeamReward,
+    checked_team_reward,
+    draw_order,
+    live_agents,
+    resolve_order,
+    resolve_team_reward,
+)
+
+#: ``get_attr`` names answered by the vec env itself (as ``SequentialEnv`` would), not the PettingZoo env.
+_WRAPPER_ATTRIBUTES = frozenset(
+    {"encoder", "n_agents", "order", "team_reward", "observation_space", "action_space", "real_steps",
+     "acting_agent", "render_mode", "metadata", "action_masks"}
+)  # fmt: skip
+
+
+class SequentialVecEnv(VecEnv):
+    """``n`` copies of a PettingZoo env under the sequential transformation, batched.
+
+    Equivalent to ``DummyVecEnv`` of ``Monitor(SequentialEnv(env))`` (same observations, rewards,
+    dones, infos incl. ``info["episode"]``, masks and random orders for the same seeds), but
+    builds every copy's sub-step observation in one numpy call. With ``n_workers >= 1`` the
+    PettingZoo envs step in worker processes; only the last sub-step of a round reaches them.
+
+    .. code-block:: python
+
+        vec_env = SequentialVecEnv([lambda: simple_spread_v3.parallel_env()] * 16)
+        model = PPO("MlpPolicy", vec_env, gamma=transformed_gamma(0.99, 3))
+        model.learn(100_000)
+
+    :param env_fns: factories, each returning a new PettingZoo env; or an :class:`EnvBatch`
+        (e.g. :class:`seqmarl.adapters.vmas.VmasEnvBatch`, a natively batched simulator).
+    :param order: acting order, as in :class:`~seqmarl.SequentialEnv`.
+    :param team_reward: team reward, as in :class:`~seqmarl.SequentialEnv`.
+    :param include_state: append the env's global ``state()``.
+    :param observation_mode: ``"flat"`` or ``"dict"``.
+    :param share_actions: show the previous agents' actions (``False``: the shared-policy baseline).
+    :param n_workers: ``0`` steps the envs in this process; ``k >= 1`` in ``k`` worker processes.
+    :param start_method: ``multiprocessing`` start method of the workers (see :class:`SubprocEnvBatch`).
+    :param monitor_dir: where to write SB3 ``Monitor`` CSV files ``<rank>.monitor.csv`` (``None``: none).
+    """
+
+    def __init__(
+        self,
+        env_fns: Sequence[Callable[[], Any]] | EnvBatch,
+        order: Order = "fixed",
+        team_reward: TeamReward = "mean",
+        include_state: bool = False,
+        observation_mode: ObservationMode = "flat",
+        share_actions: bool = True,
+        n_workers: int = 0,
+        start_method: str | None = None,
+        monitor_dir: str | None = None,
+    ) -> None:
+        if isinstance(env_fns, EnvBatch):
+            self.batch: EnvBatch = env_fns
+        elif n_workers > 0:
+            self.batch = SubprocEnvBatch(list(env_fns), n_workers, start_method)
+        else:
+            self.batch = LocalEnvBatch(list(env_fns))
+        spec = self.batch.spec
+        if include_state and spec.state_space is None:
+            self.batch.close()
+            raise ValueError(
+                "include_state=True but the env has no `state_space`: use include_state=False or an env "
+                "that implements state()."
+            )
+        self.encoder = SequentialEncoder(
+            spec.possible_agents,
+            spec.observation_spaces,
+            spec.action_spaces,
+            state_space=spec.state_space if include_state else None,
+            share_actions=share_actions,
+            observation_mode=observation_mode,
+        )
+        self.order = order
+        self._order_fn = resolve_order(order)
+        self.team_reward = team_reward
+        self._team_reward_fn = resolve_team_reward(team_reward)
+        self._spec = spec
+        n_envs, enc = self.batch.num_envs, self.encoder
+        self._actions = BatchedActionMap(enc)
+        self._rows = np.arange(n_envs)
+        self._names = np.array(enc.agents, dtype=object)
+        # The rounds of all copies. Rows of departed agents hold stale values that nobody reads.
+        self._order_idx = np.zeros((n_envs, enc.n_agents), dtype=np.int64)
+        self._order_names: list[list[str]] = [[] for _ in range(n_envs)]
+        self._round_len = np.zeros(n_envs, dtype=np.int64)
+        self._pos = np.zeros(n_envs, dtype=np.int64)
+        self._own = np.zeros((n_envs, enc.n_agents, enc.own_obs_dim), dtype=np.float32)
+        self._slots = np.zeros((n_envs, enc.n_agents, enc.slot_dim), dtype=np.float32)
+        self._masks = np.zeros((n_envs, *self._actions.default_masks.shape), dtype=bool)
+        self._executed: np.ndarray = np.zeros(
+            (n_envs, enc.n_agents, self._actions.n_components), dtype=self._executed_dtype()
+        )
+        state_dim = enc.layout["state"].stop - enc.layout["state"].start if enc.includes_state else 0
+        self._state = np.zeros((n_envs, state_dim), dtype=np.float32)
+        # Agents whose observation is a float32 Box: ``encoder.own_observation`` reduces to a float32
+        # copy, done here straight into the batch array (the profile's largest per-copy cost).
+        self._plain_box = {
+            a: int(np.prod(space.shape))
+            for a, space in spec.observation_spaces.items()
+            if isinstance(space, spaces.Box) and space.dtype == np.float32
+        }
+        self._rngs: list[np.random.Generator | None] = [None] * n_envs
+        #: real env steps of each copy over its lifetime (``SequentialEnv.real_steps``)
+        self.real_steps = np.zeros(n_envs, dtype=np.int64)
+        # Monitor's bookkeeping
+        self._ep_return = np.zeros(n_envs, dtype=np.float64)
+        self._ep_len = np.zeros(n_envs, dtype=np.int64)
+        self._t_start = time.time()
+        self._writers: list[ResultsWriter] | None = None
+        if monitor_dir is not None:
+            os.makedirs(monitor_dir, exist_ok=True)
+            self._writers = [
+                ResultsWriter(os.path.join(monitor_dir, str(i)), header={"t_start": self._t_start, "env_id": "None"})
+                for i in range(n_envs)
+            ]
+        self._started = False
+        self._pending: np.ndarray | None = None
+        super().__init__(n_envs, enc.observation_space, enc.action_space)
+        self.metadata = spec.metadata or self.metadata
+
+    @property
+    def n_agents(self) -> int:
+        """Number of possible agents (sub-steps in a full round)."""
+        return self.encoder.n_agents
+
+    def _executed_dtype(self) -> type:
+        return np.float64 if self.encoder.action_kind == "box" else np.int64
+
+    # ------------------------------------------------------------------ VecEnv API
+    def reset(self) -> VecEnvObs:
+        indices = list(range(self.num_envs))
+        seeds = list(self._seeds)
+        options = [opts if opts else None for opts in self._options]
+        for i, seed in enumerate(seeds):
+            if seed is not None:
+                self._rngs[i] = seeding.np_random(seed)[0]
+        results = self.batch.reset(indices, seeds, options, self.encoder.includes_state)
+        for i, result in zip(indices, results, strict=True):
+            self._begin_episode(i, result)
+        self._reset_seeds()
+        self._reset_options()
+        self._started = True
+        return self._observe()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._pending = np.asarray(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        if not self._started or self._pending is None:
+            raise RuntimeError("Call reset() before step() (SB3 algorithms do this).")
+        rows = self._rows
+        acting = self._order_idx[rows, self._pos]
+        executed, encodings = self._actions.map(acting, self._pending, self._masks[rows, acting])
+        self._pending = None
+        self._slots[rows, acting, 0] = 1.0
+        self._slots[rows, acting, 1:] = encodings
+        self._executed[rows, acting] = executed
+        self._pos += 1
+        self._ep_len += 1
+        rewards = np.zeros(self.num_envs, dtype=np.float32)
+        dones = np.zeros(self.num_envs, dtype=bool)
+        ending = np.flatnonzero(self._pos >= self._round_len)
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if ending.size:
+            self._end_rounds(ending.tolist(), rewards, dones, infos)
+        names = self._names[self._order_idx[rows, self._pos]]
+        for i, info in enumerate(infos):
+            if not info:
+                info["acting_agent"] = names[i]
+                info["TimeLimit.truncated"] = False
+        return self._observe(), rewards, dones, infos
+
+    def action_masks(self) -> np.ndarray:
+        """Valid actions of every copy's acting agent, shape ``(num_envs, n_actions)`` (MaskablePPO's format)."""
+        rows = self._rows
+        return self._masks[rows, self._order_idx[rows, self._pos]].copy()
+
+    def close(self) -> None:
+        self.batch.close()
+        for writer in self._writers or []:
+            writer.close()
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return self.batch.env_method("render", (), {}, range(self.num_envs))
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        targets = self._get_indices(indices)
+        if attr_name in _WRAPPER_ATTRIBUTES:
+            return [self._wrapper_attr(attr_name, i) for i in targets]
+        return self.batch.get_attr(attr_name, list(targets))
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        if attr_name in _WRAPPER_ATTRIBUTES:
+            raise AttributeError(
+                f"{attr_name!r} is a property of the sequential vec env; build a new one to change it."
+            )
+        self.batch.set_attr(attr_name, value, list(self._get_indices(indices)))
+
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
+    ) -> list[Any]:
+        targets = list(self._get_indices(indices))
+        if method_name == "action_masks":
+            masks = self.action_masks()
+            return [masks[i] for i in targets]
+        return self.batch.env_method(method_name, method_args, method_kwargs, targets)
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        # Episode statistics are Monitor's, so SB3's evaluate_policy reads info["episode"].
+        return [wrapper_class is Monitor for _ in self._get_indices(indices)]
+
+    # ------------------------------------------------------------------ rounds
+    def _wrapper_attr(self, name: str, i: int) -> Any:
+        if name == "real_steps":
+            return int(self.real_steps[i])
+        if name == "acting_agent":
+            return self._names[self._order_idx[i, self._pos[i]]] if self._started else None
+        if name == "render_mode":
+            return self._spec.render_mode
+        if name == "metadata":
+            return self._spec.metadata
+        if name == "action_masks":  # a per-copy callable, as SequentialEnv's method (sb3-contrib checks for it)
+            return lambda: self.action_masks()[i]
+        return getattr(self, name)
+
+    def _rng(self, i: int) -> np.random.Generator:
+        rng = self._rngs[i]
+        if rng is None:  # like gymnasium's lazily seeded np_random
+            rng = self._rngs[i] = seeding.np_random()[0]
+        return rng
+
+    def _observe(self) -> VecEnvObs:
+        rows = self._rows
+        acting = self._order_idx[rows, self._pos]
+        state = self._state if self.encoder.includes_state else None
+        return self.encoder.encode(self._own[rows, acting], acting, self._slots, state)
+
+    def _begin_episode(self, i: int, result: ResetResult) -> dict[str, Any]:
+        live = live_agents(self.encoder.agents, result.agents)
+        if not live:
+            raise ValueError("The PettingZoo env has no live agents right after reset().")
+        self._begin_round(i, live, result.observations, result.infos, result.state)
+        self._ep_return[i] = 0.0
+        self._ep_len[i] = 0
+        self.reset_infos[i] = {"acting_agent": self._order_names[i][0], "pettingzoo_infos": result.infos}
+        return self.reset_infos[i]
+
+    def _begin_round(self, i: int, live: list[str], observations: Mapping, infos: Mapping | None, state: Any) -> None:
+        """Set up copy ``i``'s round: the rules of :class:`~seqmarl.sequential.round.Round`."""
+        enc = self.encoder
+        order = draw_order(self._order_fn, live, self._rng(i))
+        missing = [agent for agent in order if agent not in observations]
+        if missing:
+            raise ValueError(f"The env returned no observation for the live agents {missing}.")
+        infos = infos or {}
+        self._order_names[i] = order
+        self._round_len[i] = len(order)
+        self._pos[i] = 0
+        self._slots[i] = 0.0
+        index, plain = enc.agent_index, self._plain_box
+        for k, agent in enumerate(order):
+            a = index[agent]
+            self._order_idx[i, k] = a
+            dim = plain.get(agent)
+            if dim is None:
+                own, env_mask = enc.own_observation(agent, observations[agent])
+                self._own[i, a] = own
+            else:
+                self._own[i, a, :dim] = np.asarray(observations[agent], dtype=np.float32).reshape(dim)
+                env_mask = None
+            info = infos.get(agent)
+            info_mask = info.get("action_mask") if isinstance(info, Mapping) else None
+            if info_mask is not None:
+                info_mask = np.asarray(info_mask, dtype=bool)
+                env_mask = info_mask if env_mask is None else env_mask & info_mask
+            self._masks[i, a] = self._actions.default_masks[a] if env_mask is None else enc.action_mask(agent, env_mask)
+        if enc.includes_state:
+            self._state[i] = enc.flatten_state(state)
+
+    def _end_rounds(self, ending: list[int], rewards: np.ndarray, dones: np.ndarray, infos: list[dict]) -> None:
+        """Step the real envs of the copies whose round is complete, then start their next round."""
+        value = self._actions.value
+        index = self.encoder.agent_index
+        joints = [
+            {agent: value(index[agent], self._executed[i, index[agent]]) for agent in self._order_names[i]}
+            for i in ending
+        ]
+        with_state = self.encoder.includes_state
+        results = self.batch.step(ending, joints, with_state)
+        finished: list[int] = []
+        for i, joint, result in zip(ending, joints, results, strict=True):
+            if self._after_real_step(i, joint, result, rewards, dones, infos):
+                finished.append(i)
+        if finished:
+            resets = self.batch.reset(finished, [None] * len(finished), [None] * len(finished), with_state)
+            for i, reset in zip(finished, resets, strict=True):
+                self._begin_episode(i, reset)
+
+    def _after_real_step(
+        self, i: int, joint: dict, result: StepResult, rewards: np.ndarray, dones: np.ndarray, infos: list[dict]
+    ) -> bool:
+        """``SequentialEnv.step``'s round end for copy ``i``, plus Monitor; ``True`` if the episode ended."""
+        self.real_steps[i] += 1
+        reward = checked_team_reward(self._team_reward_fn, result.rewards, int(self.real_steps[i]))
+        rewards[i] = reward
+        self._ep_return[i] += reward
+        info: dict[str, Any] = {
+            "round_end": True,
+            "joint_action": joint,
+            "agent_rewards": dict(result.rewards),
+            "pettingzoo_infos": result.infos,
+        }
+        infos[i] = info
+        ended = self._order_names[i]
+        live = live_agents(self.encoder.agents, result.agents, result.terminations, result.truncations)
+        if live:
+            self._begin_round(i, live, result.observations, result.infos, result.state)
+            info["acting_agent"] = self._order_names[i][0]
+            info["TimeLimit.truncated"] = False
+            return False
+        terminated = all(bool(result.terminations.get(agent, False)) for agent in ended)
+        info["acting_agent"] = None
+        dones[i] = True
+        info["TimeLimit.truncated"] = not terminated
+        episode = {
+            "r": round(float(self._ep_return[i]), 6),
+            "l": int(self._ep_len[i]),
+            "t": round(time.time() - self._t_start, 6),
+        }
+        if self._writers is not None:
+            self._writers[i].write_row(episode)
+        info["episode"] = episode
+        info["terminal_observation"] = self._final_observation(ended[0], result.observations, result.state)
+        return True
+
+    def _final_observation(self, agent: str, observations: Mapping, state: Any) -> Any:
+        """``SequentialEnv._final_observation``: the first agent of the last round, nobody acted yet."""
+        enc = self.encoder
+        if agent in observations:
+            own, _ = enc.own_observation(agent, observations[agent])
+        else:
+            bounds = enc.flat_observation_space
+            sl = enc.layout["observation"]
+            own = np.clip(np.zeros(enc.own_obs_dim, dtype=np.float32), bounds.low[sl], bounds.high[sl])
+        flat_state = enc.flatten_state(state) if enc.includes_state else None
+        return enc.encode(own, enc.agent_index[agent], enc.empty_slots(), flat_state)
