@@ -1,0 +1,64 @@
+import itertools
+
+import pytest
+from stable_baselines3 import DQN, PPO
+
+from seqmarl import make_sequential_vec_env
+from seqmarl.envs import make
+from seqmarl.zoo.callbacks import EntropyScheduleCallback, MatrixScoreCallback
+
+
+def ppo(n_envs=2, game="matrix-table1"):
+    env = make_sequential_vec_env(lambda: make(game), n_envs=n_envs, seed=0)
+    return PPO("MlpPolicy", env, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
+
+
+def test_entropy_is_annealed_linearly_then_held():
+    model = ppo()
+    seen = []
+
+    class Spy(EntropyScheduleCallback):
+        def _on_step(self):
+            result = super()._on_step()
+            seen.append((self.num_timesteps, self.model.ent_coef))
+            return result
+
+    model.learn(320, callback=Spy(start=0.2, end=0.02, end_fraction=0.5))
+    for steps, coef in seen:
+        expected = 0.2 + (0.02 - 0.2) * min(1.0, steps / 160)
+        assert coef == pytest.approx(expected)
+    assert model.ent_coef == pytest.approx(0.02)
+
+
+def test_entropy_schedule_refuses_bad_arguments_and_models():
+    with pytest.raises(ValueError, match="end_fraction"):
+        EntropyScheduleCallback(0.1, end_fraction=0.0)
+    with pytest.raises(ValueError, match=">= 0"):
+        EntropyScheduleCallback(-0.1)
+    model = DQN("MlpPolicy", make_sequential_vec_env(lambda: make("matrix-table1")), device="cpu")
+    with pytest.raises(TypeError, match="no numeric ent_coef"):
+        model.learn(10, callback=EntropyScheduleCallback(0.1))
+
+
+def test_matrix_score_callback_records_exact_scores_in_real_steps():
+    model = ppo(n_envs=2)
+    scorer = MatrixScoreCallback(make("matrix-table1"), eval_freq=50)
+    model.learn(384, callback=scorer)  # 12 rollouts of 2 x 16 sub-steps: 192 real steps of the 2-agent game
+    steps = [s for s, _ in scorer.history]
+    assert steps[0] == 0 and steps[-1] == 192
+    # every evaluation but the one at the end of training is at least eval_freq after the previous one
+    assert all(b - a >= 50 for a, b in itertools.pairwise(steps[:-1]))
+    payoffs = set(make("matrix-table1").payoffs.ravel().tolist())
+    assert all(score in payoffs for _, score in scorer.history)  # a greedy joint action's exact payoff
+    assert scorer.optimum == 10.0
+    assert scorer.score() == scorer.history[-1][1]
+
+
+def test_matrix_score_callback_can_stop_at_the_optimum():
+    model = ppo(n_envs=2, game="matrix-table3")
+    scorer = MatrixScoreCallback(make("matrix-table3"), eval_freq=10, stop_at_optimum=True)
+    model.learn(20_000, callback=scorer)
+    assert scorer.first_optimal_step is not None
+    assert model.num_timesteps < 20_000
+    with pytest.raises(ValueError, match="eval_freq"):
+        MatrixScoreCallback(make("matrix-table3"), eval_freq=0)
