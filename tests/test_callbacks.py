@@ -62,3 +62,12 @@ def test_matrix_score_callback_can_stop_at_the_optimum():
     assert model.num_timesteps < 20_000
     with pytest.raises(ValueError, match="eval_freq"):
         MatrixScoreCallback(make("matrix-table3"), eval_freq=0)
+
+
+def test_final_score_is_taken_after_the_last_update():
+    """PPO updates after its last rollout step: the recorded final score must be the final model's."""
+    model = ppo(n_envs=2)
+    scorer = MatrixScoreCallback(make("matrix-table1"), eval_freq=16)  # evaluates at the last step too
+    model.learn(64, callback=scorer)
+    assert scorer.history[-1] == (32, scorer.score())
+    assert [s for s, _ in scorer.history].count(32) == 1

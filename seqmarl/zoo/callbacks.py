@@ -79,9 +79,12 @@ class MatrixScoreCallback(BaseCallback):
         return not (self.stop_at_optimum and np.isclose(value, self.optimum))
 
     def _on_training_end(self) -> None:
+        # On-policy algorithms update once more after the last rollout step, so a score taken at
+        # the last step may be stale: always score the final model.
         steps = real_env_steps(self)
-        if not self.history or self.history[-1][0] != steps:
-            self.history.append((steps, self.score()))
+        if self.history and self.history[-1][0] == steps:
+            self.history.pop()
+        self.history.append((steps, self.score()))
 
 
 class EntropyScheduleCallback(BaseCallback):
