@@ -5,6 +5,7 @@ learner picks the agents' actions one after another, so that unmodified Stable-B
 algorithms (PPO, A2C, DQN, QR-DQN, MaskablePPO...) keep their single-agent guarantees.
 """
 
+from seqmarl.distill import DecentralizedPolicy, DistillInfo, distill, evaluate_decentralized
 from seqmarl.joint import JointPolicy, evaluate_joint
 from seqmarl.sequential import (
     EpisodeOverError,
@@ -14,16 +15,22 @@ from seqmarl.sequential import (
     make_sequential_vec_env,
     transformed_gamma,
 )
+from seqmarl.torch_layers import AgentAttentionExtractor
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "AgentAttentionExtractor",
+    "DecentralizedPolicy",
+    "DistillInfo",
     "EpisodeOverError",
     "JointPolicy",
     "SequentialEncoder",
     "SequentialEnv",
     "SequentialVecEnv",
     "__version__",
+    "distill",
+    "evaluate_decentralized",
     "evaluate_joint",
     "make_sequential_vec_env",
     "transformed_gamma",

@@ -1,0 +1,11 @@
+"""Optional algorithm variants: the only place seqmarl touches an RL algorithm.
+
+Everything else in seqmarl trains with unmodified SB3 / sb3-contrib algorithms. This package
+holds the paper's regularized T-PPO (Sec. 4.2, Fig. 2) and the optimistic (expectile) critic
+targets that let T-PPO find risky optima (:mod:`seqmarl.algos.optimistic`).
+"""
+
+from seqmarl.algos.optimistic import ExpectileRolloutBuffer
+from seqmarl.algos.regularized_ppo import MainMHANetwork, RegularizedAttentionPolicy, RegularizedPPO
+
+__all__ = ["ExpectileRolloutBuffer", "MainMHANetwork", "RegularizedAttentionPolicy", "RegularizedPPO"]
