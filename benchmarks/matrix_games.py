@@ -32,7 +32,7 @@ from seqmarl import make_sequential_vec_env
 from seqmarl.envs import make
 from seqmarl.zoo import load_config
 from seqmarl.zoo.callbacks import MatrixScoreCallback
-from seqmarl.zoo.hyperparams import load_entry
+from seqmarl.zoo.hyperparams import inject_encoder, load_entry
 
 
 def _entry_key(algo: str, game: str, config_dir: str | None) -> str:
@@ -44,7 +44,14 @@ def _entry_key(algo: str, game: str, config_dir: str | None) -> str:
 
 
 def run_one(
-    algo: str, game: str, seed: int, steps: int | None, eval_freq: int, params: dict[str, Any], config_dir: str | None
+    algo: str,
+    game: str,
+    seed: int,
+    steps: int | None,
+    eval_freq: int,
+    params: dict[str, Any],
+    config_dir: str | None,
+    config_key: str | None = None,
 ) -> dict[str, Any]:
     """Train one seed and score it; returns a JSON-ready record."""
     base_algo, shared = (algo[: -len("-shared")], True) if algo.endswith("-shared") else (algo, False)
@@ -54,7 +61,7 @@ def run_one(
         overrides["share_actions"] = False
     config = load_config(
         base_algo,
-        _entry_key(base_algo, game, config_dir),
+        config_key or _entry_key(base_algo, game, config_dir),
         n_agents=n_agents,
         overrides=overrides,
         config_dir=config_dir,
@@ -63,7 +70,8 @@ def run_one(
     vec_env = make_sequential_vec_env(
         lambda: make(game, **config.env_kwargs), n_envs=config.n_envs, seed=seed, wrapper_kwargs=config.wrapper_kwargs
     )
-    model = config.algo_class(env=vec_env, seed=seed, device="cpu", **config.model_kwargs)
+    model_kwargs = inject_encoder(config.model_kwargs, vec_env.get_attr("encoder")[0])
+    model = config.algo_class(env=vec_env, seed=seed, device="cpu", **model_kwargs)
     scorer = MatrixScoreCallback(
         make(game, **config.env_kwargs), eval_freq=eval_freq, wrapper_kwargs=config.wrapper_kwargs
     )
@@ -176,13 +184,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=1, help="runs in parallel (timings are noisier)")
     parser.add_argument("-params", "--params", nargs="*", default=[], help="hyperparameter overrides key:value")
     parser.add_argument("--config-dir", default=None)
+    parser.add_argument(
+        "--config-key",
+        default=None,
+        help="YAML entry to use for every game (default: the game id if present, else `default`), "
+        "e.g. --config-key matrix-multitask to try the multi-task settings on other games",
+    )
     parser.add_argument("--out", default="benchmarks/results/matrix_games.json")
     args = parser.parse_args(argv)
 
     seeds = args.seed_list if args.seed_list else list(range(args.seeds))
     params = parse_params(args.params)
     jobs = [
-        (a, g, s, args.steps, args.eval_freq, params, args.config_dir)
+        (a, g, s, args.steps, args.eval_freq, params, args.config_dir, args.config_key)
         for g in args.game
         for a in args.algo
         for s in seeds

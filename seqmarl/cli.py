@@ -23,7 +23,7 @@ from seqmarl.joint import evaluate_joint
 from seqmarl.sequential.env import as_parallel_env
 from seqmarl.sequential.vec_env import make_sequential_vec_env
 from seqmarl.zoo.callbacks import MatrixScoreCallback
-from seqmarl.zoo.hyperparams import ALGOS, import_object, load_config, load_entry
+from seqmarl.zoo.hyperparams import ALGOS, import_object, inject_encoder, load_config, load_entry
 
 
 class UsageError(Exception):
@@ -87,8 +87,9 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         seed=args.seed,
         wrapper_kwargs=config.wrapper_kwargs,
     )
+    model_kwargs = inject_encoder(config.model_kwargs, vec_env.get_attr("encoder")[0])
     model = config.algo_class(
-        env=vec_env, seed=args.seed, device=args.device, verbose=args.verbose, **config.model_kwargs
+        env=vec_env, seed=args.seed, device=args.device, verbose=args.verbose, **model_kwargs
     )
     callbacks = list(config.callbacks)
     game = make_env(args.env, env_kwargs)
@@ -139,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     commands = parser.add_subparsers(dest="command", required=True)
     p = commands.add_parser("train", help="train a sequential learner")
-    p.add_argument("--algo", default="dqn", choices=sorted(ALGOS))
+    p.add_argument("--algo", default="ppo", choices=sorted(ALGOS))
     p.add_argument(
         "--env",
         default="matrix-multitask",

@@ -101,3 +101,27 @@ def test_import_object_never_evaluates():
     assert import_object("seqmarl.envs:make") is make
     with pytest.raises(ValueError, match="Cannot import"):
         import_object("__import__('os').system('true').x")
+
+
+def test_top_level_classes_are_imported_and_the_encoder_is_injected(tmp_path):
+    write(tmp_path, "ppo.yml", """
+game:
+  rollout_buffer_class: seqmarl.algos.optimistic.ExpectileRolloutBuffer
+  rollout_buffer_kwargs: {tau: 0.9}
+  policy_kwargs:
+    features_extractor_class: seqmarl.torch_layers.ActionConditionedExtractor
+""")
+    from seqmarl.algos.optimistic import ExpectileRolloutBuffer
+    from seqmarl.torch_layers import ActionConditionedExtractor
+    from seqmarl.zoo import inject_encoder
+
+    config = load_config("ppo", "game", n_agents=2, config_dir=tmp_path)
+    assert config.model_kwargs["rollout_buffer_class"] is ExpectileRolloutBuffer
+    vec_env = make_sequential_vec_env(lambda: make("matrix-table1"), n_envs=2)
+    encoder = vec_env.get_attr("encoder")[0]
+    kwargs = inject_encoder(config.model_kwargs, encoder)
+    assert kwargs["policy_kwargs"]["features_extractor_kwargs"] == {"encoder": encoder}
+    assert "features_extractor_kwargs" not in config.model_kwargs["policy_kwargs"]  # the config is not mutated
+    model = PPO(env=vec_env, device="cpu", **kwargs)
+    assert isinstance(model.policy.features_extractor, ActionConditionedExtractor)
+    assert model.rollout_buffer.tau == 0.9

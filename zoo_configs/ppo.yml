@@ -10,19 +10,28 @@ default:
   learning_rate: 1.0e-3
   ent_coef: 0.0
 
-# Best plain-PPO settings found so far by benchmarks/tune_tppo.py (optuna TPE, 2 seeds per
-# trial, 10k real steps). NOT yet a solver on every seed: see README "T-PPO on the multi-task game".
+# The paper's multi-task game (and other cooperative games with risky optima: climbing,
+# penalty-k, 3-agent, heterogeneous action counts). Two pieces, both needed (README, "T-PPO and
+# risky optima"): an extractor that multiplies the own observation by the previous actions (the
+# later agent learns its answer to each earlier choice separately), and an optimistic critic
+# (the 0.97-expectile of the return, TD(0) advantages) so that an early agent's risky optimal
+# action is judged by what the next agent *can* answer, not by its current exploring policy.
+# The critic targets are the only change to PPO (seqmarl.algos.optimistic); tau: 0.5 gives plain
+# PPO with the same settings:  -params "rollout_buffer_kwargs:{tau: 0.5}".
 matrix-multitask:
   n_timesteps: 20000  # 10,000 real steps of the 2-agent game
   n_envs: 32
   n_steps: 16
   batch_size: 64
-  learning_rate: 2.2e-3
+  learning_rate: lin_2.2e-3
   n_epochs: 10
   clip_range: 0.1
-  gae_lambda: 0.5
-  vf_coef: 0.5
+  gae_lambda: 0.0
   marl_gamma: 0.99
-  ent_coef: 0.05
+  ent_coef: 0.2
   callbacks:
-    - seqmarl.zoo.callbacks.EntropyScheduleCallback: {start: 0.05, end: 0.0, end_fraction: 0.75}
+    - seqmarl.zoo.callbacks.EntropyScheduleCallback: {start: 0.2, end: 0.0, end_fraction: 0.7}
+  rollout_buffer_class: seqmarl.algos.optimistic.ExpectileRolloutBuffer
+  rollout_buffer_kwargs: {tau: 0.97}
+  policy_kwargs:
+    features_extractor_class: seqmarl.torch_layers.ActionConditionedExtractor

@@ -11,9 +11,11 @@ Keys are SB3 constructor arguments, plus:
                        :class:`~seqmarl.SequentialEnv` options;
 ``callbacks``          a list of ``{dotted.path.Callback: {kwargs}}`` (or plain dotted paths).
 
-Schedules are written ``lin_3e-4`` (linear from 3e-4 to 0). Classes and functions inside
-``policy_kwargs`` (keys ending in ``_class`` or ``_fn``) are dotted import paths, e.g.
-``activation_fn: torch.nn.ReLU``: strings are imported, never evaluated.
+Schedules are written ``lin_3e-4`` (linear from 3e-4 to 0). Classes and functions (keys ending
+in ``_class`` or ``_fn``, at the top level, e.g. ``rollout_buffer_class``, or inside
+``policy_kwargs``) are dotted import paths, e.g. ``activation_fn: torch.nn.ReLU``: strings are
+imported, never evaluated. An extractor or policy that takes an ``encoder`` argument gets the
+env's encoder when the model is built (see :func:`inject_encoder`).
 """
 
 from __future__ import annotations
@@ -197,6 +199,13 @@ def load_config(
             entry[key] = parse_schedule(entry[key])
     if "policy_kwargs" in entry:
         entry["policy_kwargs"] = _resolve_policy_kwargs(dict(entry["policy_kwargs"] or {}))
+    for key, value in list(entry.items()):
+        # e.g. rollout_buffer_class / replay_buffer_class, and a custom policy class
+        if isinstance(value, str) and (key.endswith("_class") or (key == "policy" and "." in value)):
+            entry[key] = import_object(value)
+    for key in ("rollout_buffer_kwargs", "replay_buffer_kwargs"):
+        if isinstance(entry.get(key), dict):
+            entry[key] = _resolve_policy_kwargs(dict(entry[key]))
 
     accepted = set(inspect.signature(algo_class.__init__).parameters) - {"self", "env"}
     unknown = sorted(set(entry) - accepted)
@@ -217,6 +226,25 @@ def load_config(
         callbacks=callbacks,
         raw=raw,
     )
+
+
+def inject_encoder(model_kwargs: dict[str, Any], encoder: Any) -> dict[str, Any]:
+    """Give ``features_extractor_kwargs["encoder"]`` the env's encoder when the extractor takes one.
+
+    YAML cannot hold the encoder object (it is built from the env), so configs name only the
+    extractor class; this fills in the single source of the observation layout.
+
+    :return: a copy of ``model_kwargs``.
+    """
+    kwargs = dict(model_kwargs)
+    policy_kwargs = dict(kwargs.get("policy_kwargs") or {})
+    extractor = policy_kwargs.get("features_extractor_class")
+    if extractor is not None and "encoder" in inspect.signature(extractor.__init__).parameters:
+        extractor_kwargs = dict(policy_kwargs.get("features_extractor_kwargs") or {})
+        extractor_kwargs.setdefault("encoder", encoder)
+        policy_kwargs["features_extractor_kwargs"] = extractor_kwargs
+        kwargs["policy_kwargs"] = policy_kwargs
+    return kwargs
 
 
 def get_hyperparams(
