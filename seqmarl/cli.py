@@ -88,9 +88,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         wrapper_kwargs=config.wrapper_kwargs,
     )
     model_kwargs = inject_encoder(config.model_kwargs, vec_env.get_attr("encoder")[0])
-    model = config.algo_class(
-        env=vec_env, seed=args.seed, device=args.device, verbose=args.verbose, **model_kwargs
-    )
+    model = config.algo_class(env=vec_env, seed=args.seed, device=args.device, verbose=args.verbose, **model_kwargs)
     callbacks = list(config.callbacks)
     game = make_env(args.env, env_kwargs)
     scorer = None

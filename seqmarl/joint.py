@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import inspect
 import itertools
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -83,6 +83,11 @@ class JointPolicy:
     @property
     def possible_agents(self) -> tuple[str, ...]:
         return self.encoder.agents
+
+    @property
+    def team_reward_fn(self) -> Any:
+        """The team-reward aggregation of a step's reward dict (``SequentialEnv``'s ``team_reward``)."""
+        return self._team_reward_fn
 
     def new_round(
         self,
@@ -198,6 +203,41 @@ class JointPolicy:
         return result
 
 
+def play_episodes(
+    par_env: Any,
+    possible_agents: Sequence[str],
+    act: Callable[[Mapping[str, Any], Mapping[str, Any], list[str]], dict[str, Any]],
+    team_reward_fn: Callable[[Mapping[str, float]], float],
+    n_episodes: int,
+    seed: int | None = None,
+) -> tuple[list[float], list[int]]:
+    """Play episodes in a PettingZoo env; the one evaluation loop of joint and decentralized policies.
+
+    :param par_env: the PettingZoo parallel env.
+    :param possible_agents: the policy's agents (live agents are taken in this order).
+    :param act: ``act(observations, infos, live_agents) -> actions`` for one real step.
+    :param team_reward_fn: aggregates a step's reward dict (see ``SequentialEnv``'s ``team_reward``).
+    :param n_episodes: number of episodes; episode ``i`` is reset with ``seed + i``.
+    :param seed: base seed (``None``: unseeded).
+    :return: per-episode team returns and lengths in real steps.
+    """
+    returns: list[float] = []
+    lengths: list[int] = []
+    for episode in range(n_episodes):
+        observations, infos = par_env.reset(seed=None if seed is None else seed + episode)
+        live = live_agents(possible_agents, par_env.agents)
+        total, length = 0.0, 0
+        while live:
+            actions = act(observations, infos, live)
+            observations, rewards, terminations, truncations, infos = par_env.step(actions)
+            length += 1
+            total += checked_team_reward(team_reward_fn, rewards, length)
+            live = live_agents(possible_agents, par_env.agents, terminations, truncations)
+        returns.append(total)
+        lengths.append(length)
+    return returns, lengths
+
+
 def evaluate_joint(
     model: BaseAlgorithm | JointPolicy,
     env: Any,
@@ -231,21 +271,14 @@ def evaluate_joint(
             f"The env's agents {list(par_env.possible_agents)} differ from the policy's "
             f"{list(policy.possible_agents)}: evaluate in the env the model was trained on."
         )
-    returns: list[float] = []
-    lengths: list[int] = []
-    for episode in range(n_eval_episodes):
-        observations, infos = par_env.reset(seed=None if seed is None else seed + episode)
-        live = live_agents(policy.possible_agents, par_env.agents)
-        total, length = 0.0, 0
-        while live:
-            state = par_env.state() if policy.encoder.includes_state else None
-            actions = policy.predict(observations, deterministic, infos=infos, state=state, agents=live)
-            observations, rewards, terminations, truncations, infos = par_env.step(actions)
-            length += 1
-            total += checked_team_reward(policy._team_reward_fn, rewards, length)
-            live = live_agents(policy.possible_agents, par_env.agents, terminations, truncations)
-        returns.append(total)
-        lengths.append(length)
+
+    def act(observations: Mapping[str, Any], infos: Mapping[str, Any], live: list[str]) -> dict[str, Any]:
+        state = par_env.state() if policy.encoder.includes_state else None
+        return policy.predict(observations, deterministic, infos=infos, state=state, agents=live)
+
+    returns, lengths = play_episodes(
+        par_env, policy.possible_agents, act, policy._team_reward_fn, n_eval_episodes, seed
+    )
     if return_episode_rewards:
         return returns, lengths
     return float(np.mean(returns)), float(np.std(returns))

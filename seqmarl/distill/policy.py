@@ -13,9 +13,10 @@ import torch as th
 from gymnasium import spaces
 from torch import nn
 
+from seqmarl.joint import play_episodes
 from seqmarl.sequential.encoding import SequentialEncoder
 from seqmarl.sequential.env import SequentialEnv, as_parallel_env
-from seqmarl.sequential.round import Round, TeamReward, checked_team_reward, live_agents, resolve_team_reward
+from seqmarl.sequential.round import Round, TeamReward, resolve_team_reward
 
 BoxLoss = Literal["gaussian", "mse"]
 _FORMAT = "seqmarl.DecentralizedPolicy"
@@ -338,20 +339,11 @@ def evaluate_decentralized(
         raise ValueError(f"n_eval_episodes must be at least 1, got {n_eval_episodes}.")
     par_env = policy.check_env(env)
     team_fn = resolve_team_reward(policy.team_reward)
-    returns: list[float] = []
-    lengths: list[int] = []
-    for episode in range(n_eval_episodes):
-        observations, infos = par_env.reset(seed=None if seed is None else seed + episode)
-        live = live_agents(policy.possible_agents, par_env.agents)
-        total, length = 0.0, 0
-        while live:
-            actions = policy.predict({a: observations[a] for a in live}, deterministic, infos=infos)
-            observations, rewards, terminations, truncations, infos = par_env.step(actions)
-            length += 1
-            total += checked_team_reward(team_fn, rewards, length)
-            live = live_agents(policy.possible_agents, par_env.agents, terminations, truncations)
-        returns.append(total)
-        lengths.append(length)
+
+    def act(observations: Mapping[str, Any], infos: Mapping[str, Any], live: list[str]) -> dict[str, Any]:
+        return policy.predict({a: observations[a] for a in live}, deterministic, infos=infos)
+
+    returns, lengths = play_episodes(par_env, policy.possible_agents, act, team_fn, n_eval_episodes, seed)
     if return_episode_rewards:
         return returns, lengths
     return float(np.mean(returns)), float(np.std(returns))
