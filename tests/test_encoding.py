@@ -206,3 +206,18 @@ def test_invalid_constructor_arguments():
         make_encoder(observation_mode="image")
     with pytest.raises(ValueError, match="No action space"):
         SequentialEncoder(["a"], {"a": spaces.Discrete(2)}, {})
+
+
+def test_agent_input_merges_observation_and_info_masks():
+    obs_spaces = {
+        a: spaces.Dict({"observation": spaces.Box(0, 1, (2,)), "action_mask": spaces.MultiBinary(3)})
+        for a in AGENTS
+    }
+    enc = make_encoder({"a": spaces.Discrete(3), "b": spaces.Discrete(4), "c": spaces.Discrete(4)}, obs_spaces)
+    observation = {"observation": np.array([0.5, 0.25]), "action_mask": [1, 1, 0]}
+    own, mask = enc.agent_input("a", observation, {"action_mask": [0, 1, 1]})
+    np.testing.assert_allclose(own, [0.5, 0.25])
+    np.testing.assert_array_equal(mask, [0, 1, 0, 0])  # obs mask AND info mask, padded to the common space
+    _, mask = enc.agent_input("a", observation)
+    np.testing.assert_array_equal(mask, [1, 1, 0, 0])
+    np.testing.assert_array_equal(enc.component_offsets, [0, 4])

@@ -166,18 +166,17 @@ class Collector:
 
     def _row(self, agent: str, observation: Any, infos: dict, executed: Any) -> dict[str, Any]:
         # The own observation and mask exactly as the agent will see them at decentralized
-        # execution: a one-agent Round given only this agent's data.
-        own_round = Round(self.encoder, [agent], {agent: observation}, {agent: infos.get(agent, {})})
-        own = self.encoder.split(own_round.observation())["observation"]
+        # execution (the encoder's rules, given only this agent's data).
+        own, mask = self.encoder.agent_input(agent, observation, infos.get(agent))
         encoding = self.encoder.encode_action(agent, executed)
         if self.encoder.action_kind == "box":
             space = self.encoder.agent_action_spaces[agent]
             dims = np.zeros(self.encoder.action_encoding_dim, dtype=bool)
             dims[: int(space.shape[0])] = True  # type: ignore[index]
             return {"own": own, "agent": self.encoder.agent_index[agent], "target": encoding, "mask": dims}
-        offsets = np.concatenate([[0], np.cumsum(self.encoder.common_nvec)])
+        offsets = self.encoder.component_offsets
         choice = np.array([int(np.argmax(encoding[offsets[c] : offsets[c + 1]])) for c in range(len(offsets) - 1)])
-        return {"own": own, "agent": self.encoder.agent_index[agent], "target": choice, "mask": own_round.action_mask()}
+        return {"own": own, "agent": self.encoder.agent_index[agent], "target": choice, "mask": mask}
 
     def _advance(self, index: int, actions: dict[str, Any]) -> tuple[dict, dict, list[str]]:
         env = self.envs[index]

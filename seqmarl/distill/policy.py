@@ -16,7 +16,7 @@ from torch import nn
 from seqmarl.joint import play_episodes
 from seqmarl.sequential.encoding import SequentialEncoder
 from seqmarl.sequential.env import SequentialEnv, as_parallel_env
-from seqmarl.sequential.round import Round, TeamReward, resolve_team_reward
+from seqmarl.sequential.round import TeamReward, resolve_team_reward
 
 BoxLoss = Literal["gaussian", "mse"]
 _FORMAT = "seqmarl.DecentralizedPolicy"
@@ -165,11 +165,10 @@ class DecentralizedPolicy:
                 f"Unknown agent {agent!r}: this policy was distilled for {list(self.possible_agents)}. "
                 "Use it in the env it was distilled in."
             )
-        # A one-agent Round applies exactly the training rules (flattening, padding, mask merging)
-        # and, given only this agent's data, cannot see anyone else's.
-        current = Round(self.encoder, [agent], {agent: observation}, {agent: info} if info is not None else None)
-        own = self.encoder.split(current.observation())["observation"]
-        return np.asarray(own, dtype=np.float32), current.action_mask()
+        # The encoder applies exactly the training rules (flattening, padding, mask merging) and,
+        # given only this agent's data, cannot see anyone else's.
+        own, mask = self.encoder.agent_input(agent, observation, info)
+        return np.asarray(own, dtype=np.float32), mask
 
     def outputs(self, own: np.ndarray, agent_index: np.ndarray) -> th.Tensor:
         """Raw network outputs (logits or Gaussian means) for a batch of own observations."""
@@ -191,7 +190,7 @@ class DecentralizedPolicy:
                 mean = mean + std * th.randn_like(mean)
             return mean.clamp(-1.0, 1.0).cpu().numpy()
         logits = out.masked_fill(~th.as_tensor(masks, device=self.device), float("-inf"))
-        offsets = np.concatenate([[0], np.cumsum(self.encoder.common_nvec)])
+        offsets = self.encoder.component_offsets
         choices = []
         for c in range(len(self.encoder.common_nvec)):
             part = logits[:, offsets[c] : offsets[c + 1]]

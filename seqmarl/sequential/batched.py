@@ -291,18 +291,15 @@ class SequentialVecEnv(VecEnv):
             a = index[agent]
             self._order_idx[i, k] = a
             dim = plain.get(agent)
-            if dim is None:
-                own, env_mask = enc.own_observation(agent, observations[agent])
-                self._own[i, a] = own
-            else:
-                self._own[i, a, :dim] = np.asarray(observations[agent], dtype=np.float32).reshape(dim)
-                env_mask = None
             info = infos.get(agent)
-            info_mask = info.get("action_mask") if isinstance(info, Mapping) else None
-            if info_mask is not None:
-                info_mask = np.asarray(info_mask, dtype=bool)
-                env_mask = info_mask if env_mask is None else env_mask & info_mask
-            self._masks[i, a] = self._actions.default_masks[a] if env_mask is None else enc.action_mask(agent, env_mask)
+            has_info_mask = isinstance(info, Mapping) and info.get("action_mask") is not None
+            if dim is None or has_info_mask:
+                self._own[i, a], self._masks[i, a] = enc.agent_input(agent, observations[agent], info)
+            else:
+                # Fast path (the common case): a float32 Box observation and no env mask, where the
+                # encoder's rules reduce to a copy and the agent's default mask.
+                self._own[i, a, :dim] = np.asarray(observations[agent], dtype=np.float32).reshape(dim)
+                self._masks[i, a] = self._actions.default_masks[a]
         if enc.includes_state:
             self._state[i] = enc.flatten_state(state)
 

@@ -61,7 +61,7 @@ class BatchedActionMap:
                     nvec[k], start[k] = space.nvec, np.asarray(space.start, dtype=np.int64)
             self._start = start
             self._common = np.asarray(encoder.common_nvec, dtype=np.int64)
-            self._offsets = np.concatenate([[0], np.cumsum(self._common)]).astype(np.int64)
+            self._offsets = np.asarray(encoder.component_offsets, dtype=np.int64)
             self.n_components = len(self._common)
         #: each agent's mask when the env provides none (``encoder.action_mask(agent)``)
         self.default_masks = np.stack([encoder.action_mask(a) for a in agents])

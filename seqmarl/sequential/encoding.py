@@ -257,7 +257,7 @@ class SequentialEncoder:
         self._nvec = nvecs
         self._action_start = starts
         self.common_nvec = np.max(np.stack(list(nvecs.values())), axis=0)
-        self._component_offsets = np.concatenate([[0], np.cumsum(self.common_nvec)])
+        self.component_offsets = np.concatenate([[0], np.cumsum(self.common_nvec)])
         self.action_encoding_dim = int(self.common_nvec.sum())
         self._action_encoding_low = np.zeros(self.action_encoding_dim)
         self.action_space: spaces.Space = (
@@ -294,6 +294,27 @@ class SequentialEncoder:
         padded = np.zeros(self.own_obs_dim, dtype=np.float32)
         padded[: self.own_obs_dims[agent]] = np.asarray(flat, dtype=np.float32).ravel()
         return padded, mask
+
+    def agent_input(
+        self, agent: str, observation: Any, info: Mapping[str, Any] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """One agent's padded own observation and its valid actions in the common action space.
+
+        The env's mask comes from a ``Dict(observation, action_mask)`` observation and/or
+        ``info["action_mask"]`` (both are combined with AND), merged with the agent's own action
+        count. Reads nothing but this agent's data.
+
+        :param agent: the agent's name.
+        :param observation: its raw observation.
+        :param info: its PettingZoo info dict, if any.
+        :return: ``(own observation, mask)``; the mask is empty for Box actions.
+        """
+        own, env_mask = self.own_observation(agent, observation)
+        info_mask = info.get("action_mask") if isinstance(info, Mapping) else None
+        if info_mask is not None:
+            info_mask = np.asarray(info_mask, dtype=bool)
+            env_mask = info_mask if env_mask is None else env_mask & info_mask
+        return own, self.action_mask(agent, env_mask)
 
     def flatten_state(self, state: Any) -> np.ndarray:
         """Flatten the env's global ``state()``."""
@@ -370,7 +391,7 @@ class SequentialEncoder:
         mask = np.zeros(self.action_encoding_dim, dtype=bool)
         agent_offset = 0
         for c, n in enumerate(nvec):
-            start = self._component_offsets[c]
+            start = self.component_offsets[c]
             component = np.ones(n, dtype=bool) if env_mask is None else env_mask[agent_offset : agent_offset + n]
             if not component.any():
                 raise ValueError(
@@ -411,7 +432,7 @@ class SequentialEncoder:
         choices = np.atleast_1d(action).astype(np.int64)
         executed = np.empty(len(self._nvec[agent]), dtype=np.int64)
         for c, n in enumerate(self._nvec[agent]):
-            start = self._component_offsets[c]
+            start = self.component_offsets[c]
             valid = np.flatnonzero(mask[start : start + n])
             choice = int(choices[c])
             executed[c] = choice if choice < n and mask[start + choice] else valid[choice % valid.size]
@@ -434,7 +455,7 @@ class SequentialEncoder:
             encoding[: self._box_dims[agent]] = np.clip(normalized, -1.0, 1.0)
             return encoding
         index = np.atleast_1d(np.asarray(agent_action, dtype=np.int64)) - self._action_start[agent]
-        encoding[self._component_offsets[:-1] + index] = 1.0
+        encoding[self.component_offsets[:-1] + index] = 1.0
         return encoding
 
     def _validate_common_action(self, action: Any) -> np.ndarray:

@@ -131,14 +131,7 @@ class Round:
         self._own: dict[str, np.ndarray] = {}
         self._masks: dict[str, np.ndarray] = {}
         for agent in self.order:
-            own, obs_mask = encoder.own_observation(agent, observations[agent])
-            info_mask = infos.get(agent, {}).get("action_mask") if isinstance(infos.get(agent), Mapping) else None
-            env_mask = obs_mask
-            if info_mask is not None:
-                info_mask = np.asarray(info_mask, dtype=bool)
-                env_mask = info_mask if env_mask is None else env_mask & info_mask
-            self._own[agent] = own
-            self._masks[agent] = encoder.action_mask(agent, env_mask)
+            self._own[agent], self._masks[agent] = encoder.agent_input(agent, observations[agent], infos.get(agent))
         self._state = encoder.flatten_state(state) if encoder.includes_state else None
         self.slots = encoder.empty_slots()
         self.joint_action: dict[str, Any] = {}
