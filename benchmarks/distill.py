@@ -142,7 +142,8 @@ def run_spread(algo: str, seed: int, args: argparse.Namespace, baseline: tuple[f
                 model,
                 lambda: make(SPREAD, N=3),
                 n_samples=args.spread_samples,
-                batch_size=512,
+                batch_size=args.distill_batch_size,
+                patience=args.patience,
                 dagger_iterations=dagger,
                 dagger_samples=args.dagger_samples,
                 seed=seed,
@@ -264,6 +265,8 @@ def main() -> None:
     parser.add_argument("--spread10-steps", type=int, default=30_000)
     parser.add_argument("--dagger", type=int, default=0, help="DAgger iterations on simple_spread")
     parser.add_argument("--dagger-samples", type=int, default=None, help="decisions per DAgger round")
+    parser.add_argument("--distill-batch-size", type=int, default=512, help="BC minibatch size on simple_spread")
+    parser.add_argument("--patience", type=int, default=5, help="BC early-stopping patience (epochs)")
     parser.add_argument("--eval-episodes", type=int, default=100)
     parser.add_argument("--out", type=Path, default=None, help="JSON file for the records")
     parser.add_argument("--table", type=Path, nargs="+", default=None, help="only print the tables of JSON files")
