@@ -20,7 +20,7 @@ from typing import Any, NamedTuple
 import cloudpickle
 import numpy as np
 
-from seqmarl.sequential.env import as_parallel_env
+from seqmarl.sequential.env import new_parallel_env
 
 
 class EnvSpec(NamedTuple):
@@ -107,14 +107,7 @@ class LocalEnvBatch(EnvBatch):
         self.envs = []
         seen: set[int] = set()
         for env_fn in env_fns:
-            env = as_parallel_env(env_fn())
-            if id(env) in seen:
-                raise ValueError(
-                    "env_fn returned the same PettingZoo env instance twice; every copy needs its own "
-                    "env. Pass a factory that builds a new one, e.g. `lambda: module.parallel_env()`."
-                )
-            seen.add(id(env))
-            self.envs.append(env)
+            self.envs.append(new_parallel_env(env_fn, seen))
         if not self.envs:
             raise ValueError("A batch needs at least one env factory.")
         self.num_envs = len(self.envs)

@@ -28,6 +28,8 @@ from seqmarl.sequential.round import (
     TeamReward,
     checked_team_reward,
     draw_order,
+    ended_by_termination,
+    final_observation,
     live_agents,
     resolve_order,
     resolve_team_reward,
@@ -344,7 +346,7 @@ class SequentialVecEnv(VecEnv):
             info["acting_agent"] = self._order_names[i][0]
             info["TimeLimit.truncated"] = False
             return False
-        terminated = all(bool(result.terminations.get(agent, False)) for agent in ended)
+        terminated = ended_by_termination(ended, result.terminations)
         info["acting_agent"] = None
         dones[i] = True
         info["TimeLimit.truncated"] = not terminated
@@ -356,17 +358,5 @@ class SequentialVecEnv(VecEnv):
         if self._writers is not None:
             self._writers[i].write_row(episode)
         info["episode"] = episode
-        info["terminal_observation"] = self._final_observation(ended[0], result.observations, result.state)
+        info["terminal_observation"] = final_observation(self.encoder, ended[0], result.observations, result.state)
         return True
-
-    def _final_observation(self, agent: str, observations: Mapping, state: Any) -> Any:
-        """``SequentialEnv._final_observation``: the first agent of the last round, nobody acted yet."""
-        enc = self.encoder
-        if agent in observations:
-            own, _ = enc.own_observation(agent, observations[agent])
-        else:
-            bounds = enc.flat_observation_space
-            sl = enc.layout["observation"]
-            own = np.clip(np.zeros(enc.own_obs_dim, dtype=np.float32), bounds.low[sl], bounds.high[sl])
-        flat_state = enc.flatten_state(state) if enc.includes_state else None
-        return enc.encode(own, enc.agent_index[agent], enc.empty_slots(), flat_state)

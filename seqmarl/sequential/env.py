@@ -17,6 +17,8 @@ from seqmarl.sequential.round import (
     TeamReward,
     checked_team_reward,
     draw_order,
+    ended_by_termination,
+    final_observation,
     live_agents,
     resolve_order,
     resolve_team_reward,
@@ -62,6 +64,22 @@ def as_parallel_env(env: Any) -> ParallelEnv:
         f"Expected a PettingZoo ParallelEnv or AECEnv, got {type(env).__name__}. "
         "Most PettingZoo packages build one with `module.parallel_env(...)`."
     )
+
+
+def new_parallel_env(env_fn: Any, seen: set[int]) -> ParallelEnv:
+    """Call a factory for one env copy; refuse an instance already built for another copy.
+
+    :param env_fn: factory returning a PettingZoo env.
+    :param seen: ids of the instances built so far for this vec env (updated).
+    """
+    env = as_parallel_env(env_fn())
+    if id(env) in seen:
+        raise ValueError(
+            "env_fn returned the same PettingZoo env instance twice; every copy needs its own "
+            "env. Pass a factory that builds a new one, e.g. `lambda: module.parallel_env()`."
+        )
+    seen.add(id(env))
+    return env
 
 
 class SequentialEnv(gym.Env):
@@ -172,10 +190,12 @@ class SequentialEnv(gym.Env):
         # Episode over. "terminated" only if every agent that ended now was terminated; an
         # episode cut short by a time limit is "truncated", so SB3 bootstraps its value.
         ended = current.order
-        terminated = all(bool(terminations.get(agent, False)) for agent in ended)
+        terminated = ended_by_termination(ended, terminations)
         self._round = None
         info["acting_agent"] = None
-        return self._final_observation(ended[0], observations), reward, terminated, not terminated, info
+        state = self.parallel_env.state() if self.encoder.includes_state else None
+        final = final_observation(self.encoder, ended[0], observations, state)
+        return final, reward, terminated, not terminated, info
 
     def action_masks(self) -> np.ndarray:
         """Valid actions of the acting agent (the method sb3-contrib's MaskablePPO looks for).
@@ -197,14 +217,3 @@ class SequentialEnv(gym.Env):
     def _new_round(self, live: list[str], observations: dict, infos: dict) -> Round:
         state = self.parallel_env.state() if self.encoder.includes_state else None
         return Round(self.encoder, draw_order(self._order_fn, live, self.np_random), observations, infos, state)
-
-    def _final_observation(self, agent: str, observations: dict) -> Any:
-        """Observation after the last round: the first agent of that round, nobody acted yet."""
-        if agent in observations:
-            own, _ = self.encoder.own_observation(agent, observations[agent])
-        else:  # PettingZoo envs may omit departed agents' observations: a zero (in-bounds) stand-in
-            bounds = self.encoder.flat_observation_space
-            sl = self.encoder.layout["observation"]
-            own = np.clip(np.zeros(self.encoder.own_obs_dim, dtype=np.float32), bounds.low[sl], bounds.high[sl])
-        state = self.encoder.flatten_state(self.parallel_env.state()) if self.encoder.includes_state else None
-        return self.encoder.encode(own, self.encoder.agent_index[agent], self.encoder.empty_slots(), state)

@@ -69,6 +69,34 @@ def live_agents(
     ]
 
 
+def ended_by_termination(ended: Sequence[str], terminations: Mapping[str, Any]) -> bool:
+    """The episode-end rule: ``terminated`` only if every agent of the last round was terminated.
+
+    Otherwise (some were truncated, e.g. by a time limit) the episode is ``truncated``, so SB3
+    bootstraps its value.
+    """
+    return all(bool(terminations.get(agent, False)) for agent in ended)
+
+
+def final_observation(
+    encoder: SequentialEncoder, agent: str, observations: Mapping[str, Any], state: Any = None
+) -> Any:
+    """Observation after the last round: ``agent`` (the first of that round) to act, nobody acted yet.
+
+    PettingZoo envs may omit departed agents' observations; a zero stand-in, clipped into the
+    observation bounds, is used then.
+
+    :param state: the env's raw ``state()``, when the encoder includes it.
+    """
+    if agent in observations:
+        own, _ = encoder.own_observation(agent, observations[agent])
+    else:
+        bounds, sl = encoder.flat_observation_space, encoder.layout["observation"]
+        own = np.clip(np.zeros(encoder.own_obs_dim, dtype=np.float32), bounds.low[sl], bounds.high[sl])
+    flat_state = encoder.flatten_state(state) if encoder.includes_state else None
+    return encoder.encode(own, encoder.agent_index[agent], encoder.empty_slots(), flat_state)
+
+
 def resolve_team_reward(team_reward: TeamReward) -> TeamRewardFn:
     """Turn the ``team_reward`` option into a function of the PettingZoo reward dict.
 

@@ -10,7 +10,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from seqmarl.sequential.batched import SequentialVecEnv
-from seqmarl.sequential.env import SequentialEnv, as_parallel_env
+from seqmarl.sequential.env import SequentialEnv, new_parallel_env
 
 
 def make_sequential_vec_env(
@@ -67,13 +67,7 @@ def make_sequential_vec_env(
 
     def make(rank: int) -> Callable[[], Monitor]:
         def _init() -> Monitor:
-            par_env = as_parallel_env(env_fn())
-            if id(par_env) in seen:
-                raise ValueError(
-                    "env_fn returned the same PettingZoo env instance twice; every copy needs its own "
-                    "env. Pass a factory that builds a new one, e.g. `lambda: module.parallel_env()`."
-                )
-            seen.add(id(par_env))
+            par_env = new_parallel_env(env_fn, seen)
             env = SequentialEnv(par_env, **wrapper_kwargs)
             if seed is not None:
                 env.action_space.seed(seed + rank)
