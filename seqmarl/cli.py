@@ -1,47 +1,30 @@
-"""``seqmarl`` command line (also ``python -m seqmarl``): train a sequential learner from a zoo config.
+"""``seqmarl`` command line (also ``python -m seqmarl``), with rl-baselines3-zoo's flag names.
 
-    seqmarl train --algo dqn --env matrix-multitask --seed 0
+    seqmarl train   --algo ppo --env matrix-multitask            # train from zoo_configs/ppo.yml
+    seqmarl train   --algo ppo --env matrix-climbing -optimize --n-trials 20   # optuna search
+    seqmarl enjoy   --algo ppo --env matrix-multitask            # evaluate the latest run
+    seqmarl distill --algo ppo --env matrix-multitask            # decentralized policies of it
+    seqmarl plot    -f logs                                       # learning curves (+ heatmaps)
 
-Runs are written to ``<log-folder>/<algo>/<env>_<N>/`` (model zip, ``config.yml``,
-``summary.json``). Env ids are the ones of :func:`seqmarl.envs.make` or any import path
-``package.module:factory`` that returns a PettingZoo env.
+Runs are written to ``<log-folder>/<algo>/<env>_<N>/`` (see :mod:`seqmarl.zoo.experiment`). Env
+ids are the ones of :func:`seqmarl.envs.make` or any import path ``package.module:factory`` that
+returns a PettingZoo env. Mistakes in the input are reported in one line, with exit code 2.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
-import time
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import yaml
 
-from seqmarl.envs import MatrixGame, make, registered_ids
-from seqmarl.joint import evaluate_joint
-from seqmarl.sequential.env import as_parallel_env
-from seqmarl.sequential.vec_env import make_sequential_vec_env
-from seqmarl.zoo.callbacks import MatrixScoreCallback
-from seqmarl.zoo.hyperparams import ALGOS, import_object, inject_encoder, load_config, load_entry
-
-
-class UsageError(Exception):
-    """A user mistake: reported in one line with exit code 2, no traceback."""
-
-
-def make_env(env_id: str, env_kwargs: dict[str, Any]) -> Any:
-    """Build a PettingZoo env from a registry id or a ``package.module:factory`` path."""
-    if ":" in env_id:
-        try:
-            factory = import_object(env_id)
-        except (ValueError, TypeError) as exc:
-            raise UsageError(str(exc)) from exc
-        return as_parallel_env(factory(**env_kwargs))
-    try:
-        return make(env_id, **env_kwargs)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from exc
+from seqmarl.envs import MatrixGame, registered_ids
+from seqmarl.zoo.experiment import RunFolder, UsageError, make_env, run_training, wrapper_kwargs_of
+from seqmarl.zoo.hyperparams import ALGOS
 
 
 def parse_key_values(pairs: list[str], flag: str) -> dict[str, Any]:
@@ -54,90 +37,213 @@ def parse_key_values(pairs: list[str], flag: str) -> dict[str, Any]:
         try:
             parsed[key] = yaml.safe_load(value)
         except yaml.YAMLError as exc:
-            raise UsageError(f"{flag}: cannot parse the value of {key!r}: {exc}") from exc
+            reason = str(exc).splitlines()[0]
+            raise UsageError(f"{flag}: cannot parse the value of {key!r} ({value!r}) as YAML: {reason}") from exc
     return parsed
 
 
-def next_run_folder(root: Path, env_id: str) -> Path:
-    safe = env_id.replace("/", "-").replace(":", "-")
-    existing = [int(p.name.rsplit("_", 1)[1]) for p in root.glob(f"{safe}_*") if p.name.rsplit("_", 1)[1].isdigit()]
-    return root / f"{safe}_{max(existing, default=0) + 1}"
+def _print(summary: dict[str, Any]) -> None:
+    print(json.dumps(summary, indent=2))
 
 
-def train(args: argparse.Namespace) -> dict[str, Any]:
+def train(args: argparse.Namespace) -> None:
     env_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
     overrides = parse_key_values(args.params, "-params")
-    probe = make_env(args.env, env_kwargs)
-    n_agents = len(probe.possible_agents)
+    if args.optimize:
+        optimize(args, env_kwargs, overrides)
+        return
+    make_env(args.env, env_kwargs)  # a bad env id fails before a run folder is created
+    run = RunFolder.create(args.log_folder, args.algo, args.env)
+    (run.path / "args.yml").write_text(yaml.safe_dump(vars(args) | {"func": "train"}, sort_keys=True))
+    (run.path / "command.txt").write_text(" ".join(["seqmarl", *sys.argv[1:]]) + "\n")
     try:
-        load_entry(args.algo, args.env, args.conf)
-        entry_key = args.env
-    except ValueError:
-        entry_key = "default"
+        result = run_training(
+            args.algo,
+            args.env,
+            run,
+            seed=args.seed,
+            overrides=overrides,
+            env_kwargs=env_kwargs,
+            config_dir=args.conf,
+            n_timesteps=args.n_timesteps,
+            eval_freq=args.eval_freq,
+            eval_episodes=args.eval_episodes,
+            save_freq=args.save_freq,
+            vec_env=args.vec_env,
+            n_workers=args.n_workers,
+            progress_bar=args.progress,
+            device=args.device,
+            verbose=args.verbose,
+        )
+    except UsageError:
+        shutil.rmtree(run.path)  # a run refused before training leaves no half-written folder
+        raise
+    _print(result.summary)
+    print(f"saved to {run.path}")
+
+
+def optimize(args: argparse.Namespace, env_kwargs: dict[str, Any], overrides: dict[str, Any]) -> None:
     try:
-        config = load_config(args.algo, entry_key, n_agents=n_agents, overrides=overrides, config_dir=args.conf)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from exc
-    env_kwargs = {**config.env_kwargs, **env_kwargs}
-    n_timesteps = args.n_timesteps if args.n_timesteps > 0 else config.n_timesteps
-
-    vec_env = make_sequential_vec_env(
-        lambda: make_env(args.env, env_kwargs),
-        n_envs=config.n_envs,
+        from seqmarl.zoo.optimize import SearchSettings
+        from seqmarl.zoo.optimize import optimize as run_search
+    except ImportError as exc:
+        raise UsageError(f'-optimize needs optuna ({exc.name} is missing): pip install "seqmarl[optuna]"') from exc
+    make_env(args.env, env_kwargs)
+    settings = SearchSettings(
+        algo=args.algo,
+        env_id=args.env,
+        log_folder=args.log_folder,
+        n_trials=args.n_trials,
+        n_jobs=args.n_jobs,
+        sampler=args.sampler,
+        pruner=args.pruner,
+        n_evaluations=args.n_evaluations,
+        study_name=args.study_name,
+        storage=args.storage,
+        max_total_trials=args.max_total_trials,
+        n_timesteps=args.n_timesteps if args.n_timesteps > 0 else None,
         seed=args.seed,
-        wrapper_kwargs=config.wrapper_kwargs,
+        n_startup_trials=args.n_startup_trials,
+        eval_episodes=args.eval_episodes,
+        overrides=overrides,
+        env_kwargs=env_kwargs,
+        config_dir=args.conf,
+        device=args.device,
+        verbose=max(1, args.verbose),
     )
-    model_kwargs = inject_encoder(config.model_kwargs, vec_env.get_attr("encoder")[0])
-    model = config.algo_class(env=vec_env, seed=args.seed, device=args.device, verbose=args.verbose, **model_kwargs)
-    callbacks = list(config.callbacks)
-    game = make_env(args.env, env_kwargs)
-    scorer = None
-    if isinstance(game, MatrixGame):
-        scorer = MatrixScoreCallback(game, eval_freq=args.eval_freq, wrapper_kwargs=config.wrapper_kwargs)
-        callbacks.append(scorer)
-    start = time.perf_counter()
-    model.learn(n_timesteps, callback=callbacks, progress_bar=args.progress)
-    wall = time.perf_counter() - start
+    run_search(settings)
 
-    mean, std = evaluate_joint(
-        model,
-        make_env(args.env, env_kwargs),
-        n_eval_episodes=args.eval_episodes,
-        seed=args.seed,
-        **config.wrapper_kwargs,
+
+def _load_run(args: argparse.Namespace) -> tuple[RunFolder, Any, dict[str, Any], dict[str, Any]]:
+    """The run folder, its model (final or best), its env kwargs and ``SequentialEnv`` options."""
+    run = RunFolder.find(args.log_folder, args.algo, args.env, args.exp_id)
+    path = run.best_model_path if args.load_best else run.model_path
+    if not path.is_file():
+        hint = " (train with --eval-freq > 0 for a best model)" if args.load_best else " (the run did not finish)"
+        raise UsageError(f"No model at {path}{hint}.")
+    config = run.read_config()
+    model = ALGOS[args.algo].load(path, device=args.device)
+    env_kwargs = {**(config.get("env_kwargs") or {}), **parse_key_values(args.env_kwargs, "--env-kwargs")}
+    return run, model, env_kwargs, wrapper_kwargs_of(config)
+
+
+def enjoy(args: argparse.Namespace) -> None:
+    from seqmarl.joint import evaluate_joint
+    from seqmarl.zoo.callbacks import EpisodeResults, matrix_score
+
+    run, model, env_kwargs, wrapper_kwargs = _load_run(args)
+    env = make_env(args.env, env_kwargs)
+    returns, lengths = cast(
+        EpisodeResults,
+        evaluate_joint(
+            model,
+            env,
+            n_eval_episodes=args.n_episodes,
+            deterministic=not args.stochastic,
+            seed=args.seed,
+            return_episode_rewards=True,
+            **wrapper_kwargs,
+        ),
     )
-    run_dir = next_run_folder(Path(args.log_folder) / args.algo, args.env)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    model.save(run_dir / f"{run_dir.name.rsplit('_', 1)[0]}.zip")
-    (run_dir / "config.yml").write_text(yaml.safe_dump(config.raw, sort_keys=True))
-    (run_dir / "command.txt").write_text(" ".join(sys.argv) + "\n")
     summary: dict[str, Any] = {
-        "algo": args.algo,
-        "env": args.env,
-        "seed": args.seed,
-        "sub_steps": int(model.num_timesteps),
-        "real_steps": int(sum(vec_env.get_attr("real_steps"))),
-        "team_return_mean": mean,
-        "team_return_std": std,
-        "eval_episodes": args.eval_episodes,
-        "wall_time_s": round(wall, 2),
+        "run": str(run.path),
+        "model": "best" if args.load_best else "final",
+        "episodes": args.n_episodes,
+        "team_return_mean": float(sum(returns) / len(returns)),
+        "team_return_min": float(min(returns)),
+        "team_return_max": float(max(returns)),
+        "episode_length_mean": float(sum(lengths) / len(lengths)),
     }
-    if scorer is not None:
-        summary["matrix_score"] = scorer.history[-1][1]
-        summary["matrix_optimum"] = scorer.optimum
-        summary["first_optimal_real_step"] = scorer.first_optimal_step
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(json.dumps(summary, indent=2))
-    print(f"saved to {run_dir}")
-    return summary
+    if isinstance(env, MatrixGame):
+        summary["matrix_score"] = matrix_score(model, env, wrapper_kwargs)
+        summary["matrix_optimum"] = float(env.optimal_task_values().sum())
+    env.close()
+    _print(summary)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="seqmarl", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+def distill_command(args: argparse.Namespace) -> None:
+    from seqmarl.distill import distill, evaluate_decentralized
+    from seqmarl.joint import evaluate_joint
+
+    run, model, env_kwargs, wrapper_kwargs = _load_run(args)
+    policy = distill(
+        model,
+        lambda: make_env(args.env, env_kwargs),
+        n_samples=args.n_samples,
+        dagger_iterations=args.dagger,
+        seed=args.seed,
+        progress_bar=args.progress,
+        device=args.device,
+        wrapper_kwargs=wrapper_kwargs,
     )
-    commands = parser.add_subparsers(dest="command", required=True)
-    p = commands.add_parser("train", help="train a sequential learner")
+    out = run.path / "decentralized.pt"
+    policy.save(out)
+    joint_mean, _ = evaluate_joint(
+        model, make_env(args.env, env_kwargs), n_eval_episodes=args.eval_episodes, seed=args.seed, **wrapper_kwargs
+    )
+    mean, std = evaluate_decentralized(
+        policy, make_env(args.env, env_kwargs), n_eval_episodes=args.eval_episodes, seed=args.seed
+    )
+    summary = {
+        "run": str(run.path),
+        "policy": str(out),
+        "samples": args.n_samples,
+        "dagger_iterations": args.dagger,
+        "agreement": policy.info.agreement,
+        "sequential_return_mean": joint_mean,
+        "decentralized_return_mean": mean,
+        "decentralized_return_std": std,
+        "eval_episodes": args.eval_episodes,
+    }
+    (run.path / "distill.json").write_text(json.dumps(summary, indent=2))
+    _print(summary)
+
+
+def plot(args: argparse.Namespace) -> None:
+    try:
+        from seqmarl import plots
+    except ImportError as exc:
+        raise UsageError(f'seqmarl plot needs matplotlib: pip install "seqmarl[plots]" ({exc})') from exc
+    out = Path(args.output) if args.output else Path(args.log_folder) / "learning_curves.png"
+    try:
+        written = [
+            plots.plot_learning_curves(args.log_folder, out=out, algos=args.algo, env=args.env, x=args.x, y=args.y)
+        ]
+        if args.matrix:
+            if not args.algo or not args.env or len(args.algo) != 1 or len(args.env) != 1:
+                raise UsageError("--matrix needs one --algo and one --env (the run whose policy to draw).")
+            ns = argparse.Namespace(
+                log_folder=args.log_folder,
+                algo=args.algo[0],
+                env=args.env[0],
+                exp_id=args.exp_id,
+                load_best=False,
+                device="cpu",
+                env_kwargs=[],
+            )
+            run, model, env_kwargs, wrapper_kwargs = _load_run(ns)
+            game = make_env(ns.env, env_kwargs)
+            if not isinstance(game, MatrixGame):
+                raise UsageError(f"--matrix draws matrix games; {ns.env!r} is not one.")
+            written.append(plots.plot_matrix_game_policy(model, game, run.path / "joint_policy.png", **wrapper_kwargs))
+    except ImportError as exc:
+        raise UsageError(f'seqmarl plot needs matplotlib: pip install "seqmarl[plots]" ({exc})') from exc
+    except ValueError as exc:
+        if isinstance(exc, UsageError):
+            raise
+        raise UsageError(str(exc)) from exc
+    for path in written:
+        print(f"saved {path}")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a wrong flag or value is one line (with where to look) and exit code 2."""
+
+    def error(self, message: str) -> Any:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algo", default="ppo", choices=sorted(ALGOS))
     p.add_argument(
         "--env",
@@ -145,18 +251,72 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"env id ({', '.join(i for i in registered_ids() if i.startswith('matrix'))}, "
         "mpe2/<name>, or package.module:factory)",
     )
-    p.add_argument("-n", "--n-timesteps", type=int, default=-1, help="SB3 timesteps (sub-steps); default: config")
     p.add_argument("-f", "--log-folder", default="logs")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("-params", "--hyperparams", dest="params", nargs="*", default=[], metavar="KEY:VALUE")
     p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
-    p.add_argument("-conf", "--conf-file", dest="conf", default=None, help="folder of <algo>.yml files")
-    p.add_argument("--eval-freq", type=int, default=1000, help="real env steps between matrix-game scores")
-    p.add_argument("--eval-episodes", type=int, default=10)
-    p.add_argument("-P", "--progress", action="store_true", help="show a progress bar")
     p.add_argument("--device", default="cpu")
     p.add_argument("--verbose", type=int, default=0)
+
+
+def _add_run_choice(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
+    p.add_argument("--load-best", action="store_true", help="the best model of the run's evaluations")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="seqmarl", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = commands.add_parser("train", help="train a sequential learner (or search its hyperparameters)")
+    _add_common(p)
+    p.add_argument("-n", "--n-timesteps", type=int, default=-1, help="SB3 timesteps (sub-steps); default: config")
+    p.add_argument("-params", "--hyperparams", dest="params", nargs="*", default=[], metavar="KEY:VALUE")
+    p.add_argument("-conf", "--conf-file", dest="conf", default=None, help="a YAML file or a folder of <algo>.yml")
+    p.add_argument("--vec-env", default="sequential", choices=["sequential", "dummy", "subproc"])
+    p.add_argument("--n-workers", type=int, default=0, help="worker processes of --vec-env sequential")
+    p.add_argument("--eval-freq", type=int, default=1000, help="real env steps between evaluations (<=0: end only)")
+    p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument("--save-freq", type=int, default=-1, help="SB3 timesteps between checkpoints (<=0: none)")
+    p.add_argument("-P", "--progress", action="store_true", help="show a progress bar")
+    search = p.add_argument_group("hyperparameter search (optuna)")
+    search.add_argument("-optimize", "--optimize-hyperparameters", dest="optimize", action="store_true")
+    search.add_argument("--n-trials", type=int, default=10, help="trials of this worker")
+    search.add_argument("--n-jobs", type=int, default=1, help="trials at once in this process")
+    search.add_argument("--sampler", default="tpe", choices=["tpe", "random"])
+    search.add_argument("--pruner", default="median", choices=["median", "halving", "none"])
+    search.add_argument("--n-evaluations", type=int, default=4, help="evaluations (pruning points) per trial")
+    search.add_argument("--n-startup-trials", type=int, default=5)
+    search.add_argument("--study-name", default=None)
+    search.add_argument("--storage", default=None, help="*.log journal file or database URL (default: SQLite)")
+    search.add_argument("--max-total-trials", type=int, default=None, help="finished trials of all workers")
     p.set_defaults(func=train)
+
+    p = commands.add_parser("enjoy", help="evaluate a trained run in the original env")
+    _add_common(p)
+    _add_run_choice(p)
+    p.add_argument("--n-episodes", type=int, default=10)
+    p.add_argument("--stochastic", action="store_true", help="sample actions instead of greedy ones")
+    p.set_defaults(func=enjoy)
+
+    p = commands.add_parser("distill", help="distill a trained run into decentralized per-agent policies")
+    _add_common(p)
+    _add_run_choice(p)
+    p.add_argument("--n-samples", type=int, default=20_000, help="agent decisions recorded for cloning")
+    p.add_argument("--dagger", type=int, default=0, help="DAgger rounds")
+    p.add_argument("--eval-episodes", type=int, default=100)
+    p.add_argument("-P", "--progress", action="store_true")
+    p.set_defaults(func=distill_command)
+
+    p = commands.add_parser("plot", help="learning curves of the runs in a log folder (+ matrix heatmaps)")
+    p.add_argument("-f", "--log-folder", default="logs")
+    p.add_argument("--algo", nargs="*", default=None)
+    p.add_argument("--env", nargs="*", default=None)
+    p.add_argument("-x", default="real_steps", choices=["real_steps", "timesteps"])
+    p.add_argument("-y", default="results", choices=["results", "matrix_scores"])
+    p.add_argument("-o", "--output", default=None, help="PNG path (default: <log-folder>/learning_curves.png)")
+    p.add_argument("--matrix", action="store_true", help="also draw the joint policy of the latest run")
+    p.add_argument("--exp-id", type=int, default=0)
+    p.set_defaults(func=plot)
     return parser
 
 

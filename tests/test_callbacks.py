@@ -71,3 +71,26 @@ def test_final_score_is_taken_after_the_last_update():
     model.learn(64, callback=scorer)
     assert scorer.history[-1] == (32, scorer.score())
     assert [s for s, _ in scorer.history].count(32) == 1
+
+
+def test_team_eval_callback_writes_sb3_style_evaluations_and_the_best_model(tmp_path):
+    import numpy as np
+
+    from seqmarl.joint import evaluate_joint
+    from seqmarl.zoo.callbacks import TeamEvalCallback, matrix_score
+
+    model = ppo(game="matrix-climbing")
+    callback = TeamEvalCallback(lambda: make("matrix-climbing"), eval_freq=32, n_eval_episodes=3, seed=5,
+                                log_path=tmp_path, best_model_save_path=tmp_path)  # fmt: skip
+    model.learn(256, callback=callback)
+    saved = np.load(tmp_path / "evaluations.npz")
+    assert list(saved["real_steps"]) == [0, 32, 64, 96, 128]  # 2 envs x 16 steps = 16 real steps per rollout
+    assert saved["timesteps"][-1] == model.num_timesteps == 256
+    assert saved["results"].shape == saved["ep_lengths"].shape == (5, 3)
+    # the last entry is the final model, scored exactly as evaluate_joint / matrix_score do
+    returns, _ = evaluate_joint(model, make("matrix-climbing"), n_eval_episodes=3, seed=5, return_episode_rewards=True)
+    assert list(saved["results"][-1]) == returns
+    assert saved["matrix_scores"][-1] == matrix_score(model, make("matrix-climbing"))
+    assert callback.best_score == max(saved["matrix_scores"])
+    best = PPO.load(tmp_path / "best_model.zip")
+    assert matrix_score(best, make("matrix-climbing")) == callback.best_score

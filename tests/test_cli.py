@@ -1,9 +1,13 @@
+"""The command line through subprocesses, as users run it (tiny budgets)."""
+
 import json
 import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
+import yaml
 
 
 def run_cli(*args, cwd):
@@ -11,47 +15,145 @@ def run_cli(*args, cwd):
     return subprocess.run([sys.executable, "-m", "seqmarl", *args], capture_output=True, text=True, cwd=cwd, env=env)
 
 
-def test_train_writes_run_folder_and_summary(tmp_path):
+def last_json(stdout):
+    """The JSON object a command printed last."""
+    return json.loads(stdout[stdout.index("{") : stdout.rindex("}") + 1])
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """One short T-PPO run on the climbing game, shared by the enjoy / distill / plot tests."""
+    cwd = tmp_path_factory.mktemp("cli")
     result = run_cli(
-        "train",
-        "--algo",
-        "dqn",
-        "--env",
-        "matrix-table1",
-        "-n",
-        "600",
-        "-f",
-        "logs",
-        "-params",
-        "learning_starts:100",
-        cwd=tmp_path,
-    )
+        "train", "--algo", "ppo", "--env", "matrix-climbing", "-n", "1024", "--eval-freq", "128",
+        "--save-freq", "512", "-f", "logs", cwd=cwd,
+    )  # fmt: skip
     assert result.returncode == 0, result.stderr
-    run_dir = tmp_path / "logs" / "dqn" / "matrix-table1_1"
-    assert sorted(p.name for p in run_dir.iterdir()) == [
-        "command.txt",
-        "config.yml",
-        "matrix-table1.zip",
-        "summary.json",
-    ]
+    return cwd, result
+
+
+def test_train_writes_the_zoo_log_layout(trained):
+    cwd, result = trained
+    run_dir = cwd / "logs" / "ppo" / "matrix-climbing_1"
+    names = {p.name for p in run_dir.iterdir()}
+    expected = {"matrix-climbing.zip", "best_model.zip", "evaluations.npz", "config.yml", "args.yml"}
+    assert expected | {"command.txt", "summary.json", "progress.csv"} <= names
+    assert any(n.startswith("events.out.tfevents") for n in names)  # tensorboard
+    assert any(n.startswith("rl_model_") for n in names)  # --save-freq checkpoints
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["sub_steps"] == 600 and summary["real_steps"] == 300
-    assert summary["matrix_optimum"] == 10.0
-    assert "learning_starts: 100" in (run_dir / "config.yml").read_text()
+    assert summary == last_json(result.stdout)
+    assert summary["sub_steps"] == 1024 and summary["real_steps"] == 512
+    assert summary["matrix_optimum"] == 11.0
+    evaluations = np.load(run_dir / "evaluations.npz")
+    # every 128 real steps from the start, plus the final model
+    assert list(evaluations["real_steps"][:2]) == [0, 128] and evaluations["real_steps"][-1] == 512
+    assert evaluations["results"].shape == (len(evaluations["timesteps"]), 10)
+    assert evaluations["matrix_scores"][-1] == summary["matrix_score"]
+    args = yaml.safe_load((run_dir / "args.yml").read_text())
+    assert args["env"] == "matrix-climbing" and args["n_timesteps"] == 1024
+    config = yaml.safe_load((run_dir / "config.yml").read_text())
+    assert config["rollout_buffer_kwargs"] == {"tau": 0.97}  # the shipped matrix-climbing entry
+
+
+def test_a_second_run_gets_the_next_number(tmp_path):
+    for _ in range(2):
+        result = run_cli("train", "--algo", "dqn", "--env", "matrix-table1", "-n", "40", "--eval-freq", "0",
+                         "--eval-episodes", "1", "-params", "learning_starts:10", cwd=tmp_path)  # fmt: skip
+        assert result.returncode == 0, result.stderr
+    assert sorted(p.name for p in (tmp_path / "logs" / "dqn").iterdir()) == ["matrix-table1_1", "matrix-table1_2"]
+
+
+def test_enjoy_evaluates_the_saved_run_like_training_did(trained):
+    cwd, result = trained
+    trained_summary = last_json(result.stdout)
+    enjoyed = run_cli("enjoy", "--algo", "ppo", "--env", "matrix-climbing", "--n-episodes", "10", cwd=cwd)
+    assert enjoyed.returncode == 0, enjoyed.stderr
+    summary = last_json(enjoyed.stdout)
+    assert summary["matrix_score"] == trained_summary["matrix_score"]
+    assert summary["team_return_mean"] == pytest.approx(trained_summary["team_return_mean"])
+    best = run_cli("enjoy", "--algo", "ppo", "--env", "matrix-climbing", "--load-best", cwd=cwd)
+    assert best.returncode == 0 and last_json(best.stdout)["model"] == "best"
+    assert last_json(best.stdout)["matrix_score"] == trained_summary["best_eval_score"]
+
+
+def test_distill_saves_a_decentralized_policy(trained):
+    cwd, _ = trained
+    result = run_cli("distill", "--algo", "ppo", "--env", "matrix-climbing", "--n-samples", "600",
+                     "--eval-episodes", "10", cwd=cwd)  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    summary = last_json(result.stdout)
+    run_dir = cwd / "logs" / "ppo" / "matrix-climbing_1"
+    assert (run_dir / "decentralized.pt").is_file()
+    assert json.loads((run_dir / "distill.json").read_text()) == summary
+    # a one-step matrix game: greedy behaviour cloning reproduces the greedy joint action
+    assert summary["agreement"] == 1.0
+    assert summary["decentralized_return_mean"] == pytest.approx(summary["sequential_return_mean"])
+
+
+def test_plot_draws_learning_curves_and_the_joint_policy(trained):
+    cwd, _ = trained
+    result = run_cli("plot", "-f", "logs", "--algo", "ppo", "--env", "matrix-climbing", "--matrix", "-y",
+                     "matrix_scores", cwd=cwd)  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    curves = cwd / "logs" / "learning_curves.png"
+    heatmap = cwd / "logs" / "ppo" / "matrix-climbing_1" / "joint_policy.png"
+    for path in (curves, heatmap):
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("storage", [None, "study.log"])
+def test_optimize_with_two_trials_writes_a_config_that_train_accepts(tmp_path, storage):
+    args = ["train", "--algo", "ppo", "--env", "matrix-climbing", "-optimize", "--n-trials", "2", "-n", "512",
+            "--n-evaluations", "2", "--eval-episodes", "2", "--sampler", "random", "--study-name", "s"]  # fmt: skip
+    if storage:
+        args += ["--storage", str(tmp_path / storage)]
+    result = run_cli(*args, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    study_dir = tmp_path / "logs" / "ppo" / "matrix-climbing_optuna" / "s"
+    assert (study_dir / "study.db").is_file() == (storage is None)
+    rows = (study_dir / "trials.csv").read_text().splitlines()
+    assert len(rows) == 3 and rows[0].startswith("number,state,value")
+    assert (study_dir / "optimization_history.png").is_file()
+    best = yaml.safe_load((study_dir / "best_hyperparams.yml").read_text())
+    assert list(best) == ["matrix-climbing"] and best["matrix-climbing"]["n_timesteps"] == 512
+
+    best_file = str(study_dir / "best_hyperparams.yml")
+    again = run_cli("train", "--algo", "ppo", "--env", "matrix-climbing", "-conf", best_file,
+                    "--eval-freq", "0", "--eval-episodes", "1", cwd=tmp_path)  # fmt: skip
+    assert again.returncode == 0, again.stderr
+    assert last_json(again.stdout)["sub_steps"] >= 512
+
+    # The same command joins the study: the trial count adds up, --max-total-trials caps it.
+    joined = run_cli(*args, "--max-total-trials", "3", cwd=tmp_path)
+    assert joined.returncode == 0, joined.stderr
+    assert len((study_dir / "trials.csv").read_text().splitlines()) == 1 + 3
 
 
 @pytest.mark.parametrize(
     "args, match",
     [
+        (["--algo", "ppo2"], "invalid choice: 'ppo2'"),
         (["--env", "matrix-tabel1"], "Unknown environment id"),
-        (["-params", "learning_rate"], "key:value"),
-        (["-params", "not_a_param:1"], "does not accept"),
         (["--env", "nosuchmodule:factory"], "Cannot import"),
+        (["-params", "learning_rate"], "key:value"),
+        (["-params", "learning_rate:[1"], "cannot parse the value"),
+        (["-params", "not_a_param:1"], "does not accept ['not_a_param']"),
+        (["--env-kwargs", "episode_lenght:3"], "Cannot build env"),
+        (["-conf", "missing.yml"], "No hyperparameter file"),
+        (["-optimize", "--storage", "postgresql://seqmarl@127.0.0.1:9/none"], "Cannot open the optuna storage"),
+        (["-optimize", "--storage", "study.txt"], "neither a journal file"),
     ],
 )
 def test_bad_input_is_one_line_with_exit_code_2(tmp_path, args, match):
-    result = run_cli("train", "--algo", "dqn", "-n", "10", *args, cwd=tmp_path)
-    assert result.returncode == 2
+    result = run_cli("train", "--env", "matrix-table1", "-n", "10", *args, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
     assert match in result.stderr
     assert "Traceback" not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "logs" / "ppo").exists() or not any((tmp_path / "logs" / "ppo").iterdir())
+
+
+def test_enjoy_without_a_run_names_the_fix(tmp_path):
+    result = run_cli("enjoy", "--algo", "dqn", "--env", "matrix-table1", cwd=tmp_path)
+    assert result.returncode == 2
+    assert "train one first" in result.stderr and len(result.stderr.strip().splitlines()) == 1

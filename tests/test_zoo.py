@@ -15,7 +15,7 @@ def write(tmp_path, name, text):
 
 
 def test_shipped_configs_build_models():
-    for algo in ("ppo", "dqn", "qrdqn", "a2c", "ppo_mask"):
+    for algo in ("ppo", "dqn", "qrdqn", "a2c", "ppo_mask", "ppo_reg"):
         config = load_config(algo, "default", n_agents=2)
         vec_env = make_sequential_vec_env(lambda: make("matrix-table1"), n_envs=config.n_envs)
         config.algo_class(env=vec_env, device="cpu", **config.model_kwargs)

@@ -9,8 +9,10 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+import torch as th
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
+from stable_baselines3.common.callbacks import BaseCallback
 
 
 class ToyEnv(ParallelEnv):
@@ -142,3 +144,18 @@ class ToyEnv(ParallelEnv):
 
     def close(self) -> None:
         self.closed = True
+
+
+class PoisonWeightsCallback(BaseCallback):
+    """Sets every policy weight to NaN after ``after`` steps: a run that diverges, on purpose."""
+
+    def __init__(self, after: int = 1, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.after = after
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self.after:
+            with th.no_grad():
+                for parameter in self.model.policy.parameters():
+                    parameter.fill_(float("nan"))
+        return True

@@ -18,7 +18,7 @@ default:
 # action is judged by what the next agent *can* answer, not by its current exploring policy.
 # The critic targets are the only change to PPO (seqmarl.algos.optimistic); tau: 0.5 gives plain
 # PPO with the same settings:  -params "rollout_buffer_kwargs:{tau: 0.5}".
-matrix-multitask:
+matrix-multitask: &risky_optima
   n_timesteps: 20000  # 10,000 real steps of the 2-agent game
   n_envs: 32
   n_steps: 16
@@ -35,3 +35,22 @@ matrix-multitask:
   rollout_buffer_kwargs: {tau: 0.97}
   policy_kwargs:
     features_extractor_class: seqmarl.torch_layers.ActionConditionedExtractor
+
+# One matrix (Claus & Boutilier's climbing game, optimum 11 next to -30 penalties): the same
+# settings, a shorter run. Also the game of the optuna search example in the README.
+matrix-climbing:
+  <<: *risky_optima
+  n_timesteps: 6000
+
+# mpe2's cooperative navigation with 3 agents: T-PPO with the attention extractor over the
+# previous agents' actions (benchmarks/distill.py's settings; 900,000 sub-steps, ~4 min here).
+mpe2/simple_spread_v3:
+  n_timesteps: 900000
+  env_kwargs: {N: 3}
+  n_envs: 8
+  n_steps: 150
+  batch_size: 300
+  n_epochs: 5
+  ent_coef: 0.01
+  policy_kwargs:
+    features_extractor_class: seqmarl.torch_layers.AgentAttentionExtractor

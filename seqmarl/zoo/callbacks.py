@@ -2,13 +2,33 @@
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
 from seqmarl.envs.matrix_game import MatrixGame
-from seqmarl.joint import JointPolicy
+from seqmarl.joint import JointPolicy, evaluate_joint
+
+EVALUATIONS_FILE = "evaluations.npz"
+"""Name of the evaluations file in a run folder (SB3's ``EvalCallback`` name)."""
+
+EpisodeResults = tuple[list[float], list[int]]
+"""Per-episode team returns and lengths, as ``evaluate_joint(..., return_episode_rewards=True)`` gives."""
+
+
+def matrix_score(model: BaseAlgorithm, game: MatrixGame, wrapper_kwargs: dict[str, Any] | None = None) -> float:
+    """Exact score of the model's greedy joint policy on a matrix game (the sum over its tasks).
+
+    :param model: a model trained on ``SequentialEnv(game)`` (or a copy of it).
+    :param game: the matrix game (only its exact analysis is used).
+    :param wrapper_kwargs: the ``SequentialEnv`` options used in training.
+    """
+    policy = JointPolicy(model, game, **(wrapper_kwargs or {}))
+    return float(game.score_deterministic(lambda obs: policy.predict(obs, deterministic=True)).sum())
 
 
 def real_env_steps(callback: BaseCallback) -> int:
@@ -52,8 +72,7 @@ class MatrixScoreCallback(BaseCallback):
 
     def score(self) -> float:
         """Exact greedy score of the model now."""
-        policy = JointPolicy(self.model, self.game, **self.wrapper_kwargs)
-        return float(self.game.score_deterministic(lambda obs: policy.predict(obs, deterministic=True)).sum())
+        return matrix_score(self.model, self.game, self.wrapper_kwargs)
 
     @property
     def first_optimal_step(self) -> int | None:
@@ -123,3 +142,148 @@ class EntropyScheduleCallback(BaseCallback):
     def _on_step(self) -> bool:
         self._update()
         return True
+
+
+class TeamEvalCallback(BaseCallback):
+    """SB3's ``EvalCallback`` for sequential runs: team return in the original PettingZoo env.
+
+    Every ``eval_freq`` real env steps (and on the final model) the greedy joint policy plays
+    ``n_eval_episodes`` episodes in a fresh env from ``env_fn`` (:func:`~seqmarl.evaluate_joint`,
+    episode ``i`` seeded ``seed + i``, so evaluations are comparable); on a
+    :class:`~seqmarl.envs.MatrixGame` its exact greedy score is computed too. The **score** of an
+    evaluation, used for the best model and by optuna, is the exact matrix score on matrix games
+    and the mean team return otherwise.
+
+    Results go to the logger (``eval/mean_team_return``, ``eval/matrix_score``), to
+    ``log_path/evaluations.npz`` in SB3's format (``timesteps``, ``results``, ``ep_lengths``) plus
+    ``real_steps`` and ``matrix_scores``, and the best model to ``best_model_save_path/best_model.zip``.
+
+    :param env_fn: builds a new PettingZoo env like the training env's.
+    :param eval_freq: real env steps between evaluations (``<= 0``: only the final one).
+    :param n_eval_episodes: episodes per evaluation.
+    :param seed: seed of the first evaluation episode.
+    :param wrapper_kwargs: the ``SequentialEnv`` options used in training.
+    :param deterministic: greedy (default) or stochastic joint actions.
+    :param log_path: folder of ``evaluations.npz`` (``None``: not written).
+    :param best_model_save_path: folder of ``best_model.zip`` (``None``: not saved).
+    """
+
+    def __init__(
+        self,
+        env_fn: Callable[[], Any],
+        eval_freq: int = 1000,
+        n_eval_episodes: int = 10,
+        seed: int | None = 0,
+        wrapper_kwargs: dict[str, Any] | None = None,
+        deterministic: bool = True,
+        log_path: str | Path | None = None,
+        best_model_save_path: str | Path | None = None,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        if n_eval_episodes < 1:
+            raise ValueError(f"n_eval_episodes must be at least 1, got {n_eval_episodes}.")
+        self.env_fn = env_fn
+        self.eval_freq = eval_freq
+        self.n_eval_episodes = n_eval_episodes
+        self.seed = seed
+        self.wrapper_kwargs = wrapper_kwargs or {}
+        self.deterministic = deterministic
+        self.log_path = None if log_path is None else Path(log_path)
+        self.best_model_save_path = None if best_model_save_path is None else Path(best_model_save_path)
+        self.env = env_fn()
+        self.game = self.env if isinstance(self.env, MatrixGame) else None
+        self.optimum = None if self.game is None else float(self.game.optimal_task_values().sum())
+        self.timesteps: list[int] = []
+        self.real_steps: list[int] = []
+        self.results: list[list[float]] = []
+        self.ep_lengths: list[list[int]] = []
+        self.matrix_scores: list[float] = []
+        self.scores: list[float] = []
+        self.best_score = -np.inf
+        self.real_steps_at_end = 0
+        self._next_eval = 0
+
+    @property
+    def last_score(self) -> float:
+        """Score of the latest evaluation (``nan`` before the first)."""
+        return self.scores[-1] if self.scores else float("nan")
+
+    @property
+    def first_optimal_real_step(self) -> int | None:
+        """Real env steps at the first evaluation that reached a matrix game's optimum (else ``None``)."""
+        for steps, value in zip(self.real_steps, self.matrix_scores, strict=False):
+            if self.optimum is not None and np.isclose(value, self.optimum):
+                return steps
+        return None
+
+    def _on_training_start(self) -> None:
+        self._next_eval = real_env_steps(self)
+
+    def _on_step(self) -> bool:
+        steps = real_env_steps(self)
+        if self.eval_freq <= 0 or steps < self._next_eval:
+            return True
+        self._next_eval = steps + self.eval_freq
+        self.evaluate(steps)
+        return self._continue_training()
+
+    def _on_training_end(self) -> None:
+        # On-policy algorithms update once more after the last rollout step: evaluate the final model.
+        steps = real_env_steps(self)
+        self.real_steps_at_end = steps
+        if self.real_steps and self.real_steps[-1] == steps and self.timesteps[-1] == self.num_timesteps:
+            return
+        self.evaluate(steps)
+
+    def _continue_training(self) -> bool:
+        """Hook for subclasses (optuna pruning): ``False`` stops training."""
+        return True
+
+    def evaluate(self, real_steps: int) -> float:
+        """Evaluate the model now, record and save the results; :return: the score."""
+        returns, lengths = cast(
+            EpisodeResults,
+            evaluate_joint(
+                self.model,
+                self.env,
+                n_eval_episodes=self.n_eval_episodes,
+                deterministic=self.deterministic,
+                seed=self.seed,
+                return_episode_rewards=True,
+                **self.wrapper_kwargs,
+            ),
+        )
+        mean_return = float(np.mean(returns))
+        self.timesteps.append(int(self.num_timesteps))
+        self.real_steps.append(int(real_steps))
+        self.results.append([float(r) for r in returns])
+        self.ep_lengths.append([int(n) for n in lengths])
+        score = mean_return
+        self.logger.record("eval/mean_team_return", mean_return)
+        self.logger.record("eval/real_steps", real_steps)
+        if self.game is not None:
+            score = matrix_score(self.model, self.game, self.wrapper_kwargs)
+            self.matrix_scores.append(score)
+            self.logger.record("eval/matrix_score", score)
+        self.scores.append(score)
+        if self.verbose:
+            print(f"eval at {real_steps} real steps: team return {mean_return:.3f}, score {score:.3f}")
+        if self.log_path is not None:
+            self.log_path.mkdir(parents=True, exist_ok=True)
+            arrays: dict[str, Any] = {
+                "timesteps": np.array(self.timesteps),
+                "real_steps": np.array(self.real_steps),
+                "results": np.array(self.results),
+                "ep_lengths": np.array(self.ep_lengths),
+            }
+            if self.game is not None:
+                arrays["matrix_scores"] = np.array(self.matrix_scores)
+            np.savez(self.log_path / EVALUATIONS_FILE, **arrays)
+        if score > self.best_score:
+            self.best_score = score
+            if self.best_model_save_path is not None:
+                self.best_model_save_path.mkdir(parents=True, exist_ok=True)
+                self.model.save(self.best_model_save_path / "best_model.zip")
+        self.logger.dump(self.num_timesteps)
+        return score

@@ -24,6 +24,7 @@ import copy
 import importlib
 import inspect
 import os
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,6 +36,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import LinearSchedule
 
+from seqmarl.algos.regularized_ppo import RegularizedPPO
 from seqmarl.sequential.env import transformed_gamma
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {
@@ -42,6 +44,7 @@ ALGOS: dict[str, type[BaseAlgorithm]] = {
     "dqn": DQN,
     "ppo": PPO,
     "ppo_mask": MaskablePPO,
+    "ppo_reg": RegularizedPPO,
     "qrdqn": QRDQN,
 }
 
@@ -49,10 +52,30 @@ WRAPPER_KEYS = ("order", "team_reward", "include_state", "observation_mode", "sh
 SEQMARL_KEYS = ("n_timesteps", "n_envs", "env_kwargs", "marl_gamma", "callbacks", *WRAPPER_KEYS)
 
 
+class MissingEntryError(ValueError):
+    """The YAML file has no entry for the env id (callers may fall back to ``default``)."""
+
+
 def default_config_dir() -> Path:
-    """``$SEQMARL_CONFIG_DIR``, else the repository's ``zoo_configs/`` next to the package."""
+    """Where the shipped ``zoo_configs/`` are.
+
+    ``$SEQMARL_CONFIG_DIR`` if set; else the repository's ``zoo_configs/`` next to the package
+    (a source checkout or editable install); else ``<prefix>/share/seqmarl/zoo_configs`` where a
+    wheel install puts them.
+    """
     env_dir = os.environ.get("SEQMARL_CONFIG_DIR")
-    return Path(env_dir) if env_dir else Path(__file__).resolve().parents[2] / "zoo_configs"
+    if env_dir:
+        return Path(env_dir)
+    source = Path(__file__).resolve().parents[2] / "zoo_configs"
+    if source.is_dir():
+        return source
+    return Path(sys.prefix) / "share" / "seqmarl" / "zoo_configs"
+
+
+def config_file(algo: str, config_dir: str | Path | None = None) -> Path:
+    """The YAML file of ``algo``: ``<config_dir>/<algo>.yml``, or ``config_dir`` itself if it is a file."""
+    path = Path(config_dir) if config_dir is not None else default_config_dir()
+    return path if path.suffix in (".yml", ".yaml") else path / f"{algo}.yml"
 
 
 @dataclass
@@ -143,21 +166,42 @@ def _build_callbacks(specs: list[Any]) -> list[BaseCallback]:
 
 
 def load_entry(algo: str, env_id: str, config_dir: str | Path | None = None) -> dict[str, Any]:
-    """The merged YAML entry (``default`` under ``env_id``) of ``<config_dir>/<algo>.yml``."""
+    """The merged YAML entry (``default`` under ``env_id``) of ``algo``'s YAML file.
+
+    :param config_dir: a folder of ``<algo>.yml`` files, or one YAML file (see :func:`config_file`).
+    :raises MissingEntryError: the file has no entry ``env_id``.
+    """
     if algo not in ALGOS:
         raise ValueError(f"Unknown algorithm {algo!r}; choose one of {sorted(ALGOS)}.")
-    path = Path(config_dir) if config_dir is not None else default_config_dir()
-    file = path / f"{algo}.yml"
+    file = config_file(algo, config_dir)
     if not file.is_file():
-        raise ValueError(f"No hyperparameter file {file}; create it or pass another config_dir.")
+        raise ValueError(f"No hyperparameter file {file}; create it or pass another config folder or file.")
     with file.open() as handle:
-        content = yaml.safe_load(handle) or {}
+        try:
+            content = yaml.safe_load(handle) or {}
+        except yaml.YAMLError as exc:
+            raise ValueError(f"{file} is not valid YAML: {exc}") from exc
+    if not isinstance(content, dict):
+        raise ValueError(f"{file} must map env ids to settings, got a {type(content).__name__}.")
     if env_id not in content:
         known = sorted(k for k in content if k != "default")
-        raise ValueError(f"{file} has no entry for env {env_id!r}; it has {known}.")
+        raise MissingEntryError(f"{file} has no entry for env {env_id!r}; it has {known}.")
     entry = copy.deepcopy(content.get("default") or {})
     entry.update(copy.deepcopy(content[env_id] or {}))
     return entry
+
+
+def accepted_arguments(cls: type) -> set[str]:
+    """Constructor argument names of ``cls``, following ``**kwargs`` up the MRO (thin subclasses)."""
+    names: set[str] = set()
+    for klass in cls.__mro__:
+        if "__init__" not in vars(klass):
+            continue
+        parameters = inspect.signature(klass.__init__).parameters  # type: ignore[misc]
+        names |= {n for n, p in parameters.items() if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)}
+        if not any(p.kind is p.VAR_KEYWORD for p in parameters.values()):
+            break
+    return names - {"self"}
 
 
 def load_config(
@@ -207,7 +251,7 @@ def load_config(
         if isinstance(entry.get(key), dict):
             entry[key] = _resolve_policy_kwargs(dict(entry[key]))
 
-    accepted = set(inspect.signature(algo_class.__init__).parameters) - {"self", "env"}
+    accepted = accepted_arguments(algo_class) - {"env"}
     unknown = sorted(set(entry) - accepted)
     if unknown:
         raise ValueError(

@@ -1,0 +1,333 @@
+"""One experiment, rl-zoo style: env id + YAML entry → VecEnv, model, callbacks, run folder.
+
+The command line (``seqmarl train / enjoy / distill``) and the optuna search both build their
+runs here, so a trial trains exactly what ``seqmarl train`` with the trial's settings would.
+
+Run folders are ``<log_folder>/<algo>/<env>_<N>/`` and hold:
+
+===================== ==================================================================
+``<env>.zip``         the final model (``model.save``)
+``best_model.zip``    the model at its best evaluation (with ``--eval-freq`` > 0)
+``evaluations.npz``   ``timesteps``, ``real_steps``, ``results``, ``ep_lengths`` (and
+                      ``matrix_scores`` for matrix games), like SB3's ``EvalCallback``
+``config.yml``        the merged YAML entry the run used (``env_kwargs`` included)
+``args.yml``          the command's arguments; ``command.txt`` the command line
+``events.out.*``      tensorboard events (and ``progress.csv``)
+``rl_model_*.zip``    checkpoints (with ``--save-freq``)
+``summary.json``      team return in the original env, steps, wall time
+===================== ==================================================================
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+
+from seqmarl.envs import MatrixGame, make
+from seqmarl.joint import evaluate_joint
+from seqmarl.sequential.env import as_parallel_env
+from seqmarl.sequential.vec_env import make_sequential_vec_env
+from seqmarl.zoo.callbacks import TeamEvalCallback, matrix_score
+from seqmarl.zoo.hyperparams import (
+    WRAPPER_KEYS,
+    ExperimentConfig,
+    MissingEntryError,
+    import_object,
+    inject_encoder,
+    load_config,
+    load_entry,
+)
+
+VecEnvClass = type[DummyVecEnv] | type[SubprocVecEnv] | None
+VEC_ENVS: dict[str, VecEnvClass] = {"sequential": None, "dummy": DummyVecEnv, "subproc": SubprocVecEnv}
+
+
+class UsageError(ValueError):
+    """A mistake in the user's input (env id, config, flags, storage...), with the fix in its message.
+
+    The command line prints it in one line and exits with code 2.
+    """
+
+
+def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None) -> Any:
+    """A new PettingZoo parallel env from a registry id or an import path ``package.module:factory``.
+
+    :param env_id: an id of :func:`seqmarl.envs.make` or ``package.module:factory``
+        (the factory returns a PettingZoo parallel or AEC env).
+    :param env_kwargs: keyword arguments of the factory.
+    :raises UsageError: unknown id, unimportable path, or arguments the factory refuses.
+    """
+    env_kwargs = env_kwargs or {}
+    try:
+        if ":" in env_id:
+            factory = import_object(env_id)
+            return as_parallel_env(factory(**env_kwargs))
+        return make(env_id, **env_kwargs)
+    except TypeError as exc:
+        raise UsageError(f"Cannot build env {env_id!r} with env_kwargs {env_kwargs}: {exc}") from exc
+    except ValueError as exc:
+        raise UsageError(str(exc)) from exc
+
+
+def safe_env_name(env_id: str) -> str:
+    """The env id as a folder name: ``mpe2/simple_spread_v3`` → ``mpe2-simple_spread_v3``."""
+    return env_id.replace("/", "-").replace(":", "-")
+
+
+def resolve_config(
+    algo: str,
+    env_id: str,
+    overrides: dict[str, Any] | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    config_dir: str | Path | None = None,
+) -> tuple[ExperimentConfig, dict[str, Any]]:
+    """The YAML entry of ``env_id`` (else ``default``) with ``overrides``, and the merged env kwargs.
+
+    :param config_dir: a folder of ``<algo>.yml`` files or one YAML file (as ``-conf`` takes).
+    :return: the config and the env kwargs (the entry's, updated by ``env_kwargs``).
+    :raises UsageError: for an unknown algorithm, env, key or value.
+    """
+    try:
+        try:
+            entry_key, entry = env_id, load_entry(algo, env_id, config_dir)
+        except MissingEntryError:
+            # No entry for this env id: the file's `default` entry, as rl-zoo falls back to it.
+            entry_key, entry = "default", load_entry(algo, "default", config_dir)
+        merged_env_kwargs = {
+            **(entry.get("env_kwargs") or {}),
+            **(overrides or {}).get("env_kwargs", {}),
+            **(env_kwargs or {}),
+        }
+        # The number of agents (for marl_gamma) is the one of the env as it will be built.
+        probe = make_env(env_id, merged_env_kwargs)
+        n_agents = len(probe.possible_agents)
+        probe.close()
+        config = load_config(algo, entry_key, n_agents=n_agents, overrides=overrides, config_dir=config_dir)
+    except UsageError:
+        raise
+    except (ValueError, TypeError) as exc:
+        raise UsageError(str(exc)) from exc
+    return config, merged_env_kwargs
+
+
+def build_vec_env(
+    env_fn: Callable[[], Any],
+    config: ExperimentConfig,
+    seed: int | None,
+    vec_env: str = "sequential",
+    n_workers: int = 0,
+) -> VecEnv:
+    """The training VecEnv of a config.
+
+    :param vec_env: ``"sequential"`` (:class:`~seqmarl.SequentialVecEnv`), ``"dummy"`` or ``"subproc"``
+        (SB3's VecEnvs over ``SequentialEnv`` copies).
+    :param n_workers: worker processes that step the PettingZoo envs of a ``"sequential"`` VecEnv.
+    """
+    if vec_env not in VEC_ENVS:
+        raise UsageError(f"Unknown --vec-env {vec_env!r}; choose one of {sorted(VEC_ENVS)}.")
+    if n_workers and vec_env != "sequential":
+        raise UsageError("--n-workers applies to --vec-env sequential; subproc already uses one process per env.")
+    vec_env_kwargs = {"n_workers": n_workers} if n_workers else None
+    return make_sequential_vec_env(
+        env_fn,
+        n_envs=config.n_envs,
+        seed=seed,
+        vec_env_cls=VEC_ENVS[vec_env],
+        wrapper_kwargs=config.wrapper_kwargs,
+        vec_env_kwargs=vec_env_kwargs,
+    )
+
+
+def build_model(
+    config: ExperimentConfig, vec_env: VecEnv, seed: int | None, device: str, verbose: int
+) -> BaseAlgorithm:
+    """The algorithm of a config on ``vec_env`` (the env's encoder is given to extractors that take one)."""
+    model_kwargs = inject_encoder(config.model_kwargs, vec_env.get_attr("encoder")[0])
+    try:
+        return config.algo_class(env=vec_env, seed=seed, device=device, verbose=verbose, **model_kwargs)
+    except (ValueError, TypeError, AssertionError) as exc:
+        # SB3 checks its arguments with asserts and ValueErrors (e.g. batch_size > n_steps * n_envs).
+        raise UsageError(f"{config.algo_class.__name__} refused the settings of {config.env_id!r}: {exc}") from exc
+
+
+def wrapper_kwargs_of(raw_config: dict[str, Any]) -> dict[str, Any]:
+    """The ``SequentialEnv`` options of a saved ``config.yml``."""
+    return {key: raw_config[key] for key in WRAPPER_KEYS if key in raw_config}
+
+
+@dataclass
+class RunFolder:
+    """The files of one run under ``<log_folder>/<algo>/<env>_<N>/`` (see the module docstring).
+
+    :param path: the run folder.
+    :param env_id: the env id (the folder name is :func:`safe_env_name` of it).
+    """
+
+    path: Path
+    env_id: str
+
+    @classmethod
+    def create(cls, log_folder: str | Path, algo: str, env_id: str) -> RunFolder:
+        """A new numbered run folder (one more than the highest existing for this algo and env)."""
+        root = Path(log_folder) / algo
+        numbers = _run_numbers(root, env_id)
+        path = root / f"{safe_env_name(env_id)}_{max(numbers, default=0) + 1}"
+        path.mkdir(parents=True, exist_ok=False)
+        return cls(path, env_id)
+
+    @classmethod
+    def find(cls, log_folder: str | Path, algo: str, env_id: str, exp_id: int = 0) -> RunFolder:
+        """An existing run: number ``exp_id``, or the latest with ``exp_id=0`` (as rl-zoo's ``--exp-id``).
+
+        :raises UsageError: when there is no such run.
+        """
+        root = Path(log_folder) / algo
+        numbers = _run_numbers(root, env_id)
+        if not numbers:
+            raise UsageError(
+                f"No runs of {algo} on {env_id!r} under {root}: train one first "
+                f"(seqmarl train --algo {algo} --env {env_id} -f {log_folder}) or pass the right -f/--algo."
+            )
+        number = max(numbers) if exp_id == 0 else exp_id
+        if number not in numbers:
+            raise UsageError(f"No run {number} of {algo} on {env_id!r} under {root}; existing: {sorted(numbers)}.")
+        return cls(root / f"{safe_env_name(env_id)}_{number}", env_id)
+
+    @property
+    def model_path(self) -> Path:
+        return self.path / f"{safe_env_name(self.env_id)}.zip"
+
+    @property
+    def best_model_path(self) -> Path:
+        return self.path / "best_model.zip"
+
+    def read_config(self) -> dict[str, Any]:
+        """The run's ``config.yml`` (the merged YAML entry, ``env_kwargs`` included)."""
+        return yaml.safe_load((self.path / "config.yml").read_text()) or {}
+
+
+def _run_numbers(root: Path, env_id: str) -> list[int]:
+    prefix = safe_env_name(env_id) + "_"
+    numbers = []
+    for path in root.glob(f"{prefix}*"):
+        suffix = path.name[len(prefix) :]
+        if path.is_dir() and suffix.isdigit():
+            numbers.append(int(suffix))
+    return numbers
+
+
+@dataclass
+class TrainingResult:
+    """What :func:`run_training` returns.
+
+    :param model: the trained model.
+    :param summary: the run's summary (as in ``summary.json``).
+    :param evaluation: the evaluation callback, with every evaluation's results.
+    """
+
+    model: BaseAlgorithm
+    summary: dict[str, Any]
+    evaluation: TeamEvalCallback
+
+
+def run_training(
+    algo: str,
+    env_id: str,
+    run: RunFolder | None,
+    seed: int | None = 0,
+    overrides: dict[str, Any] | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    config_dir: str | Path | None = None,
+    n_timesteps: int | None = None,
+    eval_freq: int = 1000,
+    eval_episodes: int = 10,
+    save_freq: int = -1,
+    vec_env: str = "sequential",
+    n_workers: int = 0,
+    progress_bar: bool = False,
+    device: str = "cpu",
+    verbose: int = 0,
+    extra_callbacks: list[BaseCallback] | None = None,
+    eval_callback_cls: type[TeamEvalCallback] = TeamEvalCallback,
+    eval_callback_kwargs: dict[str, Any] | None = None,
+) -> TrainingResult:
+    """Train one run of ``algo`` on ``env_id`` from its YAML entry; write its files when ``run`` is given.
+
+    :param run: the run folder (``None``: nothing is written, as in an optuna trial).
+    :param n_timesteps: SB3 timesteps (sub-steps); ``None``: the config's.
+    :param eval_freq: real env steps between evaluations (team return in the original env and, for
+        matrix games, the exact greedy score); ``<= 0``: only the final evaluation.
+    :param eval_episodes: episodes per evaluation.
+    :param save_freq: SB3 timesteps between checkpoints (``<= 0``: none).
+    :param eval_callback_cls: the evaluation callback (optuna's trials pass one that reports and prunes).
+    :return: the model, its summary (also written to ``summary.json``) and the evaluation callback.
+    """
+    config, merged_env_kwargs = resolve_config(algo, env_id, overrides, env_kwargs, config_dir)
+    total = n_timesteps if n_timesteps is not None and n_timesteps > 0 else config.n_timesteps
+
+    def env_fn() -> Any:
+        return make_env(env_id, merged_env_kwargs)
+
+    train_env = build_vec_env(env_fn, config, seed, vec_env=vec_env, n_workers=n_workers)
+    model = build_model(config, train_env, seed, device, verbose)
+    if run is not None:
+        formats = ["csv", "tensorboard"] + (["stdout"] if verbose else [])
+        model.set_logger(configure(str(run.path), formats))
+        saved = copy.deepcopy(config.raw)
+        saved["env_kwargs"] = merged_env_kwargs
+        (run.path / "config.yml").write_text(yaml.safe_dump(saved, sort_keys=True))
+
+    evaluation = eval_callback_cls(
+        env_fn,
+        eval_freq=eval_freq,
+        n_eval_episodes=eval_episodes,
+        seed=seed,
+        wrapper_kwargs=config.wrapper_kwargs,
+        log_path=None if run is None else run.path,
+        best_model_save_path=None if run is None else run.path,
+        **(eval_callback_kwargs or {}),
+    )
+    callbacks: list[BaseCallback] = [*config.callbacks, evaluation, *(extra_callbacks or [])]
+    if save_freq > 0 and run is not None:
+        callbacks.append(CheckpointCallback(max(save_freq // config.n_envs, 1), str(run.path)))
+
+    start = time.perf_counter()
+    try:
+        model.learn(total, callback=callbacks, progress_bar=progress_bar)
+    finally:
+        train_env.close()
+    wall = time.perf_counter() - start
+
+    game = env_fn()
+    mean, std = evaluate_joint(model, game, n_eval_episodes=eval_episodes, seed=seed, **config.wrapper_kwargs)
+    summary: dict[str, Any] = {
+        "algo": algo,
+        "env": env_id,
+        "seed": seed,
+        "sub_steps": int(model.num_timesteps),
+        "real_steps": evaluation.real_steps_at_end,
+        "team_return_mean": mean,
+        "team_return_std": std,
+        "eval_episodes": eval_episodes,
+        "best_eval_score": evaluation.best_score,
+        "wall_time_s": round(wall, 2),
+    }
+    if isinstance(game, MatrixGame):
+        summary["matrix_score"] = matrix_score(model, game, config.wrapper_kwargs)
+        summary["matrix_optimum"] = float(game.optimal_task_values().sum())
+        summary["first_optimal_real_step"] = evaluation.first_optimal_real_step
+    if run is not None:
+        model.save(run.model_path)
+        (run.path / "summary.json").write_text(json.dumps(summary, indent=2))
+    return TrainingResult(model, summary, evaluation)

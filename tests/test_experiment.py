@@ -1,0 +1,80 @@
+"""Experiments from YAML entries: env ids, config fallback, run folders, training runs."""
+
+import pytest
+
+from seqmarl.envs import MatrixGame
+from seqmarl.zoo.experiment import RunFolder, UsageError, make_env, resolve_config, run_training, safe_env_name
+
+
+def test_env_ids_and_import_paths():
+    assert isinstance(make_env("matrix-climbing"), MatrixGame)
+    env = make_env("seqmarl.envs.registry:make", {"env_id": "matrix-table1"})
+    assert env.possible_agents == ["player_0", "player_1"]
+    with pytest.raises(UsageError, match="Unknown environment id"):
+        make_env("matrix-climbin")
+    with pytest.raises(UsageError, match="Cannot build env"):
+        make_env("matrix-climbing", {"no_such_kwarg": 1})
+    assert safe_env_name("mpe2/simple_spread_v3") == "mpe2-simple_spread_v3"
+    assert safe_env_name("pkg.mod:factory") == "pkg.mod-factory"
+
+
+def test_config_falls_back_to_default_and_reads_a_single_file(tmp_path):
+    config, _ = resolve_config("dqn", "matrix-climbing")  # dqn.yml has no climbing entry
+    assert config.env_id == "default"
+    file = tmp_path / "best.yml"
+    file.write_text("matrix-climbing:\n  n_timesteps: 64\n  n_envs: 3\n  env_kwargs: {episode_length: 2}\n")
+    config, env_kwargs = resolve_config("ppo", "matrix-climbing", config_dir=file)
+    assert (config.n_timesteps, config.n_envs) == (64, 3)
+    assert env_kwargs == {"episode_length": 2}
+    _, env_kwargs = resolve_config("ppo", "matrix-climbing", config_dir=file, env_kwargs={"episode_length": 3})
+    assert env_kwargs == {"episode_length": 3}  # --env-kwargs win over the file's
+    with pytest.raises(UsageError, match="does not accept"):
+        resolve_config("ppo", "matrix-climbing", overrides={"n_step": 8})
+    with pytest.raises(UsageError, match="Cannot build env"):
+        resolve_config("ppo", "matrix-climbing", env_kwargs={"no_such_kwarg": 1})
+
+
+def test_the_discount_uses_the_agents_of_the_env_as_built():
+    config, _ = resolve_config("ppo", "mpe2/simple_spread_v3", env_kwargs={"N": 4})
+    assert config.model_kwargs["gamma"] == pytest.approx(0.99 ** (1 / 4))
+
+
+def test_run_folders_are_numbered_and_found(tmp_path):
+    first = RunFolder.create(tmp_path, "ppo", "mpe2/simple_spread_v3")
+    second = RunFolder.create(tmp_path, "ppo", "mpe2/simple_spread_v3")
+    assert (first.path.name, second.path.name) == ("mpe2-simple_spread_v3_1", "mpe2-simple_spread_v3_2")
+    assert RunFolder.find(tmp_path, "ppo", "mpe2/simple_spread_v3").path == second.path
+    assert RunFolder.find(tmp_path, "ppo", "mpe2/simple_spread_v3", exp_id=1).path == first.path
+    assert second.model_path.name == "mpe2-simple_spread_v3.zip"
+    with pytest.raises(UsageError, match=r"No run 7 .* existing: \[1, 2\]"):
+        RunFolder.find(tmp_path, "ppo", "mpe2/simple_spread_v3", exp_id=7)
+    with pytest.raises(UsageError, match="train one first"):
+        RunFolder.find(tmp_path, "dqn", "mpe2/simple_spread_v3")
+
+
+def test_both_vec_env_paths_train_the_same_model(tmp_path):
+    """SequentialVecEnv and DummyVecEnv(SequentialEnv) give the same run: one encoder, same trajectories."""
+    runs = [
+        run_training(
+            "ppo",
+            "matrix-climbing",
+            None,
+            seed=3,
+            n_timesteps=256,
+            eval_freq=64,
+            eval_episodes=2,
+            vec_env=vec_env,
+            overrides={"n_envs": 4},
+        )
+        for vec_env in ("sequential", "dummy")
+    ]
+    (a, b) = (r.evaluation for r in runs)
+    assert a.real_steps == b.real_steps == [0, 64, 128]
+    assert a.results == b.results and a.matrix_scores == b.matrix_scores
+    assert runs[0].summary["real_steps"] == 128
+    assert not list(tmp_path.iterdir())  # run=None writes nothing
+
+
+def test_workers_flag_only_with_the_sequential_vec_env():
+    with pytest.raises(UsageError, match="--n-workers"):
+        run_training("ppo", "matrix-climbing", None, n_timesteps=64, vec_env="dummy", n_workers=2)

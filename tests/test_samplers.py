@@ -1,0 +1,31 @@
+"""Every algorithm's search space yields YAML overrides that build a working model."""
+
+import optuna
+import pytest
+import yaml
+
+from seqmarl.envs import make
+from seqmarl.zoo.experiment import build_model, build_vec_env, resolve_config
+from seqmarl.zoo.hyperparams import ALGOS
+from seqmarl.zoo.samplers import HYPERPARAMS_SAMPLER
+
+
+def test_every_algorithm_has_a_search_space():
+    assert set(HYPERPARAMS_SAMPLER) == set(ALGOS)
+
+
+@pytest.mark.parametrize("algo", sorted(HYPERPARAMS_SAMPLER))
+def test_sampled_settings_build_a_model(algo):
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    for _ in range(4):
+        trial = study.ask()
+        sampled = HYPERPARAMS_SAMPLER[algo](trial, 3, 8, {"n_agents": 2, "n_timesteps": 2000})
+        # YAML entry overrides: plain data that round-trips through a -conf file
+        assert yaml.safe_load(yaml.safe_dump(sampled)) == sampled
+        config, env_kwargs = resolve_config(algo, "matrix-climbing", overrides=sampled)
+        vec_env = build_vec_env(lambda kw=env_kwargs: make("matrix-climbing", **kw), config, seed=0)
+        model = build_model(config, vec_env, seed=0, device="cpu", verbose=0)
+        assert model.__class__ is ALGOS[algo]
+        if "order" in sampled:
+            assert vec_env.get_attr("order")[0] == sampled["order"]
+        study.tell(trial, 0.0)
