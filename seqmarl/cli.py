@@ -110,6 +110,7 @@ def optimize(args: argparse.Namespace, env_kwargs: dict[str, Any], overrides: di
         config_dir=args.conf,
         device=args.device,
         verbose=max(1, args.verbose),
+        heartbeat_interval=args.heartbeat_interval,
     )
     run_search(settings)
 
@@ -289,6 +290,13 @@ def build_parser() -> argparse.ArgumentParser:
     search.add_argument("--study-name", default=None)
     search.add_argument("--storage", default=None, help="*.log journal file or database URL (default: SQLite)")
     search.add_argument("--max-total-trials", type=int, default=None, help="finished trials of all workers")
+    search.add_argument(
+        "--heartbeat-interval",
+        type=int,
+        default=20,
+        help="seconds between a worker's heartbeats (database storages); a trial silent for twice as long "
+        "is marked FAIL and retried",
+    )
     p.set_defaults(func=train)
 
     p = commands.add_parser("enjoy", help="evaluate a trained run in the original env")

@@ -26,6 +26,7 @@ import csv
 import inspect
 import math
 import os
+import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -94,9 +95,7 @@ def resolve_storage(storage: str | None, study_dir: Path, heartbeat_interval: in
             "study.log, sqlite:///study.db or postgresql://user:password@host:5432/db."
         )
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ExperimentalWarning)  # heartbeats are "experimental" since optuna 2.8
-            return RDBStorage(storage, **_heartbeat_kwargs(heartbeat_interval))
+        return _open_rdb(storage, heartbeat_interval)
     except ImportError as exc:  # optuna's message for a missing driver; the module is in __cause__
         missing = getattr(exc.__cause__, "name", None) or "a database driver"
         raise UsageError(
@@ -109,6 +108,22 @@ def resolve_storage(storage: str | None, study_dir: Path, heartbeat_interval: in
             f"Cannot open the optuna storage {_redact(storage)}: {reason}. Check that the server runs and the "
             "URL (user, password, host, port, database) is right, or omit --storage for a local SQLite file."
         ) from exc
+
+
+def _open_rdb(url: str, heartbeat_interval: int, attempts: int = 5) -> RDBStorage:
+    """``RDBStorage``, retried when workers that start together race to create optuna's tables."""
+    for attempt in range(attempts):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ExperimentalWarning)  # heartbeats are "experimental" in optuna
+                return RDBStorage(url, **_heartbeat_kwargs(heartbeat_interval))
+        except Exception as exc:
+            text = str(exc)
+            racing = "IntegrityError" in type(exc).__name__ or "duplicate key" in text or "already exists" in text
+            if not racing or attempt == attempts - 1:
+                raise
+            time.sleep(0.5 * (attempt + 1))
+    raise AssertionError("unreachable")
 
 
 def _heartbeat_kwargs(interval: int) -> dict[str, Any]:
