@@ -128,6 +128,70 @@ class JointPolicy:
             current.act(action)
         return current.joint_action
 
+    def play_rounds(self, rounds: Sequence[Round], deterministic: bool = True) -> None:
+        """Complete several rounds at once, querying the model once per sub-step for all of them.
+
+        Each round is walked exactly as :meth:`predict` walks one (its own :meth:`Round.observation`,
+        :meth:`Round.action_mask` and :meth:`Round.act`); only the model calls are shared: at every
+        sub-step, the acting agents of all unfinished rounds are one batch.
+
+        :param rounds: rounds from :meth:`new_round` (e.g. of several env copies); completed in place.
+        :param deterministic: greedy actions (``True``) or samples of the policy.
+        """
+        while True:
+            pending = [current for current in rounds if not current.complete]
+            if not pending:
+                return
+            observations = [current.observation() for current in pending]
+            if isinstance(observations[0], Mapping):
+                batch: Any = {key: np.stack([o[key] for o in observations]) for key in observations[0]}
+            else:
+                batch = np.stack(observations)
+            kwargs: dict[str, Any] = {}
+            if self._uses_masks:
+                kwargs["action_masks"] = np.stack([current.action_mask() for current in pending])
+            actions, _ = self.model.predict(batch, deterministic=deterministic, **kwargs)
+            for current, action in zip(pending, actions, strict=True):
+                current.act(action)
+
+    def predict_batch(
+        self,
+        observations: Sequence[Mapping[str, Any]],
+        deterministic: bool = True,
+        infos: Sequence[Mapping[str, Any] | None] | None = None,
+        states: Sequence[Any] | None = None,
+        agents: Sequence[Sequence[str] | None] | None = None,
+    ) -> list[dict[str, Any]]:
+        """:meth:`predict` for several real steps at once (e.g. one per env copy).
+
+        Rounds are drawn in the given order (so ``order="random"`` permutations come from the
+        generator as ``len(observations)`` calls of :meth:`predict` would draw them) and played
+        with :meth:`play_rounds`: one model query per sub-step for all of them. Greedy actions
+        are those of :meth:`predict`, row by row.
+
+        :param observations: one PettingZoo observation dict per real step.
+        :param deterministic: greedy actions (``True``) or samples of the policy.
+        :param infos: one info dict per real step (or ``None``).
+        :param states: one ``state()`` per real step, when the model observes it.
+        :param agents: the live agents of each real step (default: the keys of its observations).
+        :return: one ``{agent: action}`` per real step.
+        """
+        n = len(observations)
+        for name, values in (("infos", infos), ("states", states), ("agents", agents)):
+            if values is not None and len(values) != n:
+                raise ValueError(f"{name} has {len(values)} entries for {n} observation dicts.")
+        rounds = [
+            self.new_round(
+                observations[i],
+                None if infos is None else infos[i],
+                None if states is None else states[i],
+                None if agents is None else agents[i],
+            )
+            for i in range(n)
+        ]
+        self.play_rounds(rounds, deterministic)
+        return [current.joint_action for current in rounds]
+
     def action_probabilities(self, current: Round) -> np.ndarray:
         """The policy's distribution over the common (discrete) action space at a sub-step.
 

@@ -52,7 +52,10 @@ class _Trainer:
     def __init__(self, policy: DecentralizedPolicy, learning_rate: float, batch_size: int, seed: int | None) -> None:
         self.policy = policy
         self.network = policy.network
-        self.optimizer = th.optim.Adam(self.network.parameters(), lr=learning_rate)
+        try:  # one fused kernel per step instead of a loop over the parameters, where torch has it
+            self.optimizer = th.optim.Adam(self.network.parameters(), lr=learning_rate, fused=True)
+        except (RuntimeError, TypeError):
+            self.optimizer = th.optim.Adam(self.network.parameters(), lr=learning_rate)
         self.batch_size = batch_size
         self.generator = th.Generator().manual_seed(0 if seed is None else seed)
 
@@ -182,7 +185,7 @@ def distill(
     shared: bool = True,
     net_arch: Sequence[int] = (64, 64),
     box_loss: BoxLoss = "gaussian",
-    n_envs: int = 8,
+    n_envs: int = 64,
     epochs: int = 100,
     batch_size: int = 256,
     learning_rate: float = 1e-3,
@@ -190,6 +193,7 @@ def distill(
     patience: int = 5,
     dagger_iterations: int = 0,
     dagger_samples: int | None = None,
+    dagger_epochs: int | None = None,
     seed: int | None = 0,
     progress_bar: bool = True,
     device: str = "cpu",
@@ -226,6 +230,8 @@ def distill(
     :param dagger_iterations: DAgger rounds: the decentralized policy moves the env, the
         sequential policy relabels the visited states, the policy is retrained on all data.
     :param dagger_samples: decisions per DAgger round (default ``n_samples // 2``).
+    :param dagger_epochs: maximum training epochs per DAgger round (default ``epochs``); each
+        round continues from the previous round's best weights.
     :param seed: seeds episodes, network initialization, sampling and the split.
     :param progress_bar: show tqdm progress bars.
     :param device: torch device of the decentralized networks.
@@ -239,7 +245,14 @@ def distill(
     labels = labels if labels is not None else ("greedy" if rollout == "greedy" else "sampled")
     if labels not in ("greedy", "sampled"):
         raise ValueError(f"labels must be 'greedy' or 'sampled', not {labels!r}.")
-    for name, value in (("n_samples", n_samples), ("n_envs", n_envs), ("epochs", epochs), ("batch_size", batch_size)):
+    dagger_epochs = epochs if dagger_epochs is None else dagger_epochs
+    for name, value in (
+        ("n_samples", n_samples),
+        ("n_envs", n_envs),
+        ("epochs", epochs),
+        ("dagger_epochs", dagger_epochs),
+        ("batch_size", batch_size),
+    ):
         if int(value) != value or value < 1:
             raise ValueError(f"{name} must be a positive integer, got {value}.")
     if not 0.0 <= valid_fraction < 1.0:
@@ -282,19 +295,16 @@ def distill(
     trainer.fit(train, valid, epochs, patience, "bc", info.curve, progress_bar)
     info.train_s += time.perf_counter() - started
 
-    def decentralized(observations: dict[str, Any], infos: dict[str, Any]) -> dict[str, Any]:
-        return policy.predict(observations, deterministic=True, infos=infos)
-
     per_round = dagger_samples if dagger_samples is not None else max(1, n_samples // 2)
     for iteration in range(1, dagger_iterations + 1):
         started = time.perf_counter()
         with _progress(per_round, f"DAgger {iteration} rollouts", progress_bar) as bar:
-            new = collector.collect(per_round, label_greedy, decentralized, progress=bar)
+            new = collector.collect(per_round, label_greedy, policy, progress=bar)
         info.collect_s += time.perf_counter() - started
         new_train, new_valid = _split(new, valid_fraction, rng)
         train, valid = Dataset.concatenate([train, new_train]), Dataset.concatenate([valid, new_valid])
         started = time.perf_counter()
-        trainer.fit(train, valid, epochs, patience, f"dagger-{iteration}", info.curve, progress_bar)
+        trainer.fit(train, valid, dagger_epochs, patience, f"dagger-{iteration}", info.curve, progress_bar)
         info.train_s += time.perf_counter() - started
 
     _, info.agreement, info.joint_agreement = trainer.evaluate(valid if len(valid) else train)

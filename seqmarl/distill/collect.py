@@ -7,16 +7,15 @@ lockstep so that the model is queried once per sub-step for all copies.
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from stable_baselines3.common.base_class import BaseAlgorithm
 
+from seqmarl.distill.policy import DecentralizedPolicy
 from seqmarl.joint import JointPolicy
-from seqmarl.sequential.round import Round, live_agents
+from seqmarl.sequential.round import live_agents
 
 #: ``behaviour(observations, infos) -> {agent: action}`` for a policy other than the sequential one
 Behaviour = Callable[[dict[str, Any], dict[str, Any]], dict[str, Any]]
@@ -51,12 +50,6 @@ class Dataset:
         return Dataset(**{name: np.concatenate(values) for name, values in fields.items()})
 
 
-def _stack(observations: list[Any]) -> Any:
-    if isinstance(observations[0], dict):
-        return {key: np.stack([o[key] for o in observations]) for key in observations[0]}
-    return np.stack(observations)
-
-
 class Collector:
     """Plays ``len(envs)`` PettingZoo envs in lockstep and records the sequential policy's decisions.
 
@@ -75,7 +68,13 @@ class Collector:
         self.encoder = joint.encoder
         self.envs = list(envs)
         self._rng = np.random.default_rng(seed)
-        self._uses_masks = "action_masks" in inspect.signature(joint.model.predict).parameters
+        # Box actions: the valid dimensions of each agent's action (its "mask" in the dataset).
+        self._box_dims: list[np.ndarray] = []
+        if self.encoder.action_kind == "box":
+            for agent in self.encoder.agents:
+                dims = np.zeros(self.encoder.action_encoding_dim, dtype=bool)
+                dims[: int(self.encoder.agent_action_spaces[agent].shape[0])] = True  # type: ignore[index]
+                self._box_dims.append(dims)
         self._state: list[tuple[dict, dict, list[str]]] = []
         self._episode_ids: list[int] = []
         self._next_episode = 0
@@ -93,90 +92,95 @@ class Collector:
         self._next_episode += 1
         return observations, infos, live_agents(self.encoder.agents, env.agents)
 
-    def _play_rounds(self, rounds: list[Round], model: BaseAlgorithm, deterministic: bool) -> None:
-        """Complete the rounds, querying the model once per sub-step for all of them."""
-        while True:
-            pending = [r for r in rounds if not r.complete]
-            if not pending:
-                return
-            batch = _stack([r.observation() for r in pending])
-            kwargs: dict[str, Any] = {}
-            if self._uses_masks:
-                kwargs["action_masks"] = np.stack([r.action_mask() for r in pending])
-            actions, _ = model.predict(batch, deterministic=deterministic, **kwargs)
-            for current, action in zip(pending, actions, strict=True):
-                current.act(action)
-
     def collect(
         self,
         n_samples: int,
         label_deterministic: bool,
-        behaviour: bool | Behaviour | None = None,
+        behaviour: bool | Behaviour | DecentralizedPolicy | None = None,
         progress: Any = None,
     ) -> Dataset:
         """Record at least ``n_samples`` agent decisions.
+
+        Per real step of all copies, the sequential policy is queried once per sub-step for every
+        copy (:meth:`JointPolicy.play_rounds`), and a decentralized behaviour once for every agent
+        of every copy.
 
         :param n_samples: agent decisions to record (a real step of ``k`` live agents gives ``k``).
         :param label_deterministic: label with the sequential policy's greedy (``True``) or
             sampled joint action.
         :param behaviour: who moves the env: ``None`` (the labelled joint action), ``True`` /
             ``False`` (the sequential policy, greedy / sampled, drawn separately from the label),
-            or a callable (e.g. the decentralized policy, for DAgger).
+            a :class:`DecentralizedPolicy` (its greedy actions, e.g. for DAgger; one network call
+            for all copies) or a callable ``behaviour(observations, infos)`` called per copy.
         :param progress: a tqdm bar to advance by the decisions recorded.
         """
-        rows: dict[str, list[Any]] = {"own": [], "agent": [], "target": [], "mask": [], "step": [], "episode": []}
+        encoder = self.encoder
+        box = encoder.action_kind == "box"
+        own_rows: list[np.ndarray] = []
+        mask_rows: list[np.ndarray] = []
+        encodings: list[np.ndarray] = []
+        agent_rows: list[int] = []
+        step_rows: list[int] = []
+        episode_rows: list[int] = []
         count = 0
-        model = self.joint.model
         while count < n_samples:
             labels, behaviours = [], []
             for observations, infos, live in self._state:
                 labels.append(self.joint.new_round(observations, infos, agents=live))
                 if isinstance(behaviour, bool):
                     behaviours.append(self.joint.new_round(observations, infos, agents=live))
-            self._play_rounds(labels, model, label_deterministic)
+            self.joint.play_rounds(labels, label_deterministic)
             if isinstance(behaviour, bool):
-                self._play_rounds(behaviours, model, behaviour)
+                self.joint.play_rounds(behaviours, behaviour)
+                moves = [current.joint_action for current in behaviours]
+            elif isinstance(behaviour, DecentralizedPolicy):
+                moves = behaviour.predict_batch(
+                    [{a: observations[a] for a in live} for observations, _, live in self._state],
+                    deterministic=True,
+                    infos=[infos for _, infos, _ in self._state],
+                )
             for index, current in enumerate(labels):
                 observations, infos, live = self._state[index]
                 for agent in current.order:
-                    row = self._row(agent, observations[agent], infos, current.joint_action[agent])
-                    for name, value in row.items():
-                        rows[name].append(value)
-                    rows["step"].append(self._next_step)
-                    rows["episode"].append(self._episode_ids[index])
+                    # The own observation and mask exactly as the agent will see them at
+                    # decentralized execution (the encoder's rules, given only this agent's data).
+                    own, mask = encoder.agent_input(agent, observations[agent], infos.get(agent))
+                    agent_index = encoder.agent_index[agent]
+                    own_rows.append(own)
+                    mask_rows.append(self._box_dims[agent_index] if box else mask)
+                    encodings.append(encoder.encode_action(agent, current.joint_action[agent]))
+                    agent_rows.append(agent_index)
+                    step_rows.append(self._next_step)
+                    episode_rows.append(self._episode_ids[index])
                     count += 1
                 self._next_step += 1
                 if behaviour is None:
                     actions = current.joint_action
-                elif isinstance(behaviour, bool):
-                    actions = behaviours[index].joint_action
+                elif isinstance(behaviour, bool | DecentralizedPolicy):
+                    actions = moves[index]
                 else:
                     actions = behaviour({a: observations[a] for a in live}, infos)
                 self._state[index] = self._advance(index, actions)
             if progress is not None:
                 progress.update(sum(len(r.order) for r in labels))
+        encoded = np.stack(encodings)
+        if box:
+            target = encoded
+        else:
+            # the executed choice of each component (its one-hot in the slot encoding)
+            offsets = encoder.component_offsets
+            target = np.stack(
+                [np.argmax(encoded[:, offsets[c] : offsets[c + 1]], axis=1) for c in range(len(offsets) - 1)],
+                axis=1,
+            )
         return Dataset(
-            own=np.stack(rows["own"]).astype(np.float32),
-            agent=np.asarray(rows["agent"], dtype=np.int64),
-            target=np.stack(rows["target"]),
-            mask=np.stack(rows["mask"]),
-            step=np.asarray(rows["step"], dtype=np.int64),
-            episode=np.asarray(rows["episode"], dtype=np.int64),
+            own=np.stack(own_rows).astype(np.float32),
+            agent=np.asarray(agent_rows, dtype=np.int64),
+            target=target,
+            mask=np.stack(mask_rows),
+            step=np.asarray(step_rows, dtype=np.int64),
+            episode=np.asarray(episode_rows, dtype=np.int64),
         )
-
-    def _row(self, agent: str, observation: Any, infos: dict, executed: Any) -> dict[str, Any]:
-        # The own observation and mask exactly as the agent will see them at decentralized
-        # execution (the encoder's rules, given only this agent's data).
-        own, mask = self.encoder.agent_input(agent, observation, infos.get(agent))
-        encoding = self.encoder.encode_action(agent, executed)
-        if self.encoder.action_kind == "box":
-            space = self.encoder.agent_action_spaces[agent]
-            dims = np.zeros(self.encoder.action_encoding_dim, dtype=bool)
-            dims[: int(space.shape[0])] = True  # type: ignore[index]
-            return {"own": own, "agent": self.encoder.agent_index[agent], "target": encoding, "mask": dims}
-        offsets = self.encoder.component_offsets
-        choice = np.array([int(np.argmax(encoding[offsets[c] : offsets[c + 1]])) for c in range(len(offsets) - 1)])
-        return {"own": own, "agent": self.encoder.agent_index[agent], "target": choice, "mask": mask}
 
     def _advance(self, index: int, actions: dict[str, Any]) -> tuple[dict, dict, list[str]]:
         env = self.envs[index]

@@ -14,6 +14,7 @@ from gymnasium import spaces
 from torch import nn
 
 from seqmarl.joint import play_episodes
+from seqmarl.sequential.batched_actions import BatchedActionMap
 from seqmarl.sequential.encoding import SequentialEncoder
 from seqmarl.sequential.env import SequentialEnv, as_parallel_env
 from seqmarl.sequential.round import TeamReward, resolve_team_reward
@@ -139,6 +140,7 @@ class DecentralizedPolicy:
             self.shared,
             self.net_arch,
         ).to(self.device)
+        self._actions = BatchedActionMap(self.encoder)
         self.info = DistillInfo()
 
     # ------------------------------------------------------------------ properties
@@ -213,32 +215,51 @@ class DecentralizedPolicy:
         :param infos: ``{agent: info}``; an agent's own ``"action_mask"`` is honoured.
         :return: ``{agent: action}`` in each agent's own action space.
         """
-        if not isinstance(observations, Mapping):
-            raise TypeError(f"observations must be a dict {{agent: observation}}, got {type(observations).__name__}.")
-        agents = list(observations)
-        if not agents:
-            return {}
-        own, masks, index = [], [], []
-        for agent in agents:
-            info = infos.get(agent) if isinstance(infos, Mapping) else None
-            agent_own, agent_mask = self.agent_input(agent, observations[agent], info)
-            own.append(agent_own)
-            masks.append(agent_mask)
-            index.append(self.encoder.agent_index[agent])
-        # Rows are independent (no batch statistics): batching only saves time.
-        index_array = np.asarray(index)
-        out = self.outputs(np.stack(own), index_array)
-        choices = self.common_actions(out, np.stack(masks), index_array, deterministic)
-        return {
-            agent: self.encoder.to_agent_action(agent, self._common(choice), mask)
-            for agent, choice, mask in zip(agents, choices, masks, strict=True)
-        }
+        return self.predict_batch([observations], deterministic, [infos])[0]
 
-    def _common(self, choice: np.ndarray) -> Any:
-        """One row of :meth:`common_actions` as an element of the common action space."""
-        if self.encoder.action_kind == "discrete":
-            return int(choice[0])
-        return choice.astype(np.float32) if self.encoder.action_kind == "box" else choice.astype(np.int64)
+    def predict_batch(
+        self,
+        observations: Sequence[Mapping[str, Any]],
+        deterministic: bool = True,
+        infos: Sequence[Mapping[str, Any] | None] | None = None,
+    ) -> list[dict[str, Any]]:
+        """:meth:`predict` for several observation dicts (e.g. one per env copy), in one network call.
+
+        Every agent of every dict is one row of the batch; rows are independent (each agent sees
+        only its own observation and info), so the greedy actions are those of :meth:`predict`.
+
+        :param observations: ``{agent: own observation}`` dicts.
+        :param deterministic: greedy actions, or samples.
+        :param infos: one ``{agent: info}`` dict (or ``None``) per observation dict.
+        :return: one ``{agent: action}`` per observation dict.
+        """
+        if infos is not None and len(infos) != len(observations):
+            raise ValueError(f"infos has {len(infos)} entries for {len(observations)} observation dicts.")
+        own, masks, index, where = [], [], [], []
+        for i, step_observations in enumerate(observations):
+            if not isinstance(step_observations, Mapping):
+                raise TypeError(
+                    f"observations must be a dict {{agent: observation}}, got {type(step_observations).__name__}."
+                )
+            step_infos = infos[i] if infos is not None else None
+            for agent in step_observations:
+                info = step_infos.get(agent) if isinstance(step_infos, Mapping) else None
+                agent_own, agent_mask = self.agent_input(agent, step_observations[agent], info)
+                own.append(agent_own)
+                masks.append(agent_mask)
+                index.append(self.encoder.agent_index[agent])
+                where.append((i, agent))
+        results: list[dict[str, Any]] = [{} for _ in observations]
+        if not own:
+            return results
+        index_array, mask_array = np.asarray(index, dtype=np.int64), np.stack(masks)
+        out = self.outputs(np.stack(own), index_array)
+        choices = self.common_actions(out, mask_array, index_array, deterministic)
+        # The encoder's action rules (to_agent_action), applied to all rows at once.
+        executed, _ = self._actions.map(index_array, choices, mask_array)
+        for row, (i, agent) in enumerate(where):
+            results[i][agent] = self._actions.value(int(index_array[row]), executed[row])
+        return results
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(
