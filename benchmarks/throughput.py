@@ -7,6 +7,12 @@ same number of real env transitions (one real transition = one step of one env c
 (b) ``seq-dummy``    T-PPO on ``DummyVecEnv([Monitor(SequentialEnv(env))] * n_envs)``
 (c) ``supersuit``    shared-policy PPO on ``concat_vec_envs_v1(pettingzoo_env_to_vec_env_v1(env))``
 
+and, on the MPE envs, (a') ``seq-batched-2w`` (the PettingZoo envs in 2 worker processes),
+(a'') ``seq-batched-1w+main`` (1 worker steps 9 copies while the main process steps 7), and
+``sb3-floor``: T-PPO on a VecEnv with (a)'s spaces whose steps cost nothing, i.e. SB3's
+``collect_rollouts`` plus the policy alone: the least rollout time of any VecEnv under
+unmodified SB3 PPO, so ``b / floor`` bounds what any VecEnv can gain over (b).
+
 Each rollout collects ``T`` real steps from each of ``n_envs`` copies: ``n_steps = T * n_agents``
 sub-steps for (a)/(b), ``n_steps = T`` for (c) (whose VecEnv has ``n_envs * n_agents`` slots),
 so every path fills a buffer of the same ``n_envs * T * n_agents`` samples and does the same update.
@@ -39,13 +45,17 @@ from typing import Any
 import numpy as np
 import torch as th
 from stable_baselines3 import PPO
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from seqmarl import make_sequential_vec_env, transformed_gamma
 
 PATHS = ("seq-batched", "seq-dummy", "supersuit")
 #: optional (a'): (a) with the PettingZoo envs stepped in 2 worker processes (MPE only)
 MP_PATH = "seq-batched-2w"
+#: optional (a''): 1 worker process steps 9 of the 16 copies while the main process steps 7
+SPLIT_PATH = "seq-batched-1w+main"
+#: SB3's own rollout cost on (a)'s spaces with an env that costs nothing: a floor for any T-PPO VecEnv
+FLOOR_PATH = "sb3-floor"
 
 
 def spread(n: int) -> Callable[[], Any]:
@@ -96,6 +106,47 @@ class TimedPPO(PPO):
         self._timed("update", lambda: super(TimedPPO, self).train())
 
 
+class NullVecEnv(VecEnv):
+    """(a)'s spaces and first observation, and steps that cost nothing (no env, no encoder).
+
+    T-PPO on it measures what SB3's ``collect_rollouts`` and the policy cost by themselves per
+    sub-step: no VecEnv under unmodified SB3 PPO can collect a rollout faster.
+    """
+
+    def __init__(self, like: VecEnv) -> None:
+        super().__init__(like.num_envs, like.observation_space, like.action_space)
+        like.seed(0)
+        self._obs = like.reset()
+        like.close()
+        self._rewards = np.zeros(self.num_envs, dtype=np.float32)
+        self._dones = np.zeros(self.num_envs, dtype=bool)
+        self._infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+
+    def reset(self) -> Any:
+        return self._obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        pass
+
+    def step_wait(self) -> Any:
+        return self._obs, self._rewards, self._dones, self._infos
+
+    def close(self) -> None:
+        pass
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        return [None] * self.num_envs
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        pass
+
+    def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list[Any]:
+        return [None] * self.num_envs
+
+    def env_is_wrapped(self, wrapper_class: Any, indices: Any = None) -> list[bool]:
+        return [False] * self.num_envs
+
+
 def build_vec_env(path: str, env_name: str, vmas_native: bool) -> tuple[Any, int]:
     factory_builder, n_agents, n_envs, _, _ = ENVS[env_name]
     if path == "seq-batched" and env_name == "vmas-balance" and vmas_native:
@@ -106,6 +157,11 @@ def build_vec_env(path: str, env_name: str, vmas_native: bool) -> tuple[Any, int
         vec.seed(0)
         return vec, n_agents
     env_fn = factory_builder()
+    if path == FLOOR_PATH:
+        return NullVecEnv(make_sequential_vec_env(env_fn, n_envs=n_envs, seed=0)), n_agents
+    if path == SPLIT_PATH:
+        split = {"n_workers": 1, "main_envs": 7, "start_method": "fork"}
+        return make_sequential_vec_env(env_fn, n_envs=n_envs, seed=0, vec_env_kwargs=split), n_agents
     if path == MP_PATH:
         workers = {"n_workers": 2, "start_method": "fork"}
         return make_sequential_vec_env(env_fn, n_envs=n_envs, seed=0, vec_env_kwargs=workers), n_agents
@@ -210,7 +266,12 @@ def main() -> None:
     args = parser.parse_args()
     repeats = 1 if args.quick else args.repeats
 
-    paths = {e: PATHS + (() if args.no_workers or not e.startswith("spread") else (MP_PATH,)) for e in args.envs}
+    paths = {
+        e: PATHS
+        + (() if args.no_workers or not e.startswith("spread") else (MP_PATH, SPLIT_PATH))
+        + (() if e == "vmas-balance" else (FLOOR_PATH,))
+        for e in args.envs
+    }
     raw: dict[str, dict[str, list[dict[str, float]]]] = {e: {p: [] for p in paths[e]} for e in args.envs}
     start = time.time()
     for r in range(repeats):
@@ -241,6 +302,13 @@ def main() -> None:
         if MP_PATH in med:
             ratios[e]["a'/c total_wall"] = med[MP_PATH]["total_wall"] / med["supersuit"]["total_wall"]
             ratios[e]["b/a' rollout_wall"] = med["seq-dummy"]["rollout_wall"] / med[MP_PATH]["rollout_wall"]
+        if SPLIT_PATH in med:
+            ratios[e]["a''/c total_wall"] = med[SPLIT_PATH]["total_wall"] / med["supersuit"]["total_wall"]
+            ratios[e]["b/a'' rollout_wall"] = med["seq-dummy"]["rollout_wall"] / med[SPLIT_PATH]["rollout_wall"]
+        if FLOOR_PATH in med:
+            # the most any VecEnv could gain over (b) under unmodified SB3 PPO
+            ratios[e]["b/floor rollout_wall"] = med["seq-dummy"]["rollout_wall"] / med[FLOOR_PATH]["rollout_wall"]
+            ratios[e]["a/floor rollout_wall"] = med["seq-batched"]["rollout_wall"] / med[FLOOR_PATH]["rollout_wall"]
 
     print(f"\nSeconds per 1k real transitions, median of {repeats} interleaved repeats (wall | process CPU)")
     header = f"{'env':14s} {'path':14s} {'rollout':>8s} {'update':>8s} {'total':>8s} | {'rollout':>8s} {'update':>8s} {'total':>8s} | {'peak RSS':>9s} {'buffer':>8s}"  # noqa: E501
@@ -252,7 +320,10 @@ def main() -> None:
             wall = f"{m['rollout_wall']:8.3f} {m['update_wall']:8.3f} {m['total_wall']:8.3f}"
             cpu = f"{m['rollout_cpu']:8.3f} {m['update_cpu']:8.3f} {m['total_cpu']:8.3f}"
             print(f"{e:14s} {p:14s} {wall} | {cpu} | {m['peak_rss_mib']:5.0f} MiB {m['buffer_mib']:6.2f} MiB")
-    print(f"\nRatios (a = seq-batched, b = seq-dummy, c = supersuit, a' = {MP_PATH}; CPU of a' includes its workers)")
+    print(
+        f"\nRatios (a = seq-batched, b = seq-dummy, c = supersuit, a' = {MP_PATH}, a'' = {SPLIT_PATH}, "
+        f"floor = {FLOOR_PATH}; CPU of a'/a'' includes their workers)"
+    )
     for e in args.envs:
         print(f"{e:14s} " + "  ".join(f"{k} {v:.2f}x" for k, v in ratios[e].items()))
 

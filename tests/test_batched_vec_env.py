@@ -231,7 +231,12 @@ def test_errors():
         vec_env.step(np.array([0]))
 
 
-def test_subprocess_workers_give_the_same_trajectories():
+@pytest.mark.parametrize(
+    "workers",
+    [{"n_workers": 2}, {"n_workers": 1, "main_envs": 1}, {"n_workers": 2, "main_envs": 2}],
+    ids=["2-workers", "1-worker+main", "2-workers+main"],
+)
+def test_subprocess_workers_give_the_same_trajectories(workers):
     toy = TOYS["departures"]
     rng = np.random.default_rng(0)
     single = make_sequential_vec_env(toy, n_envs=3, seed=2, wrapper_kwargs={"order": "random"})
@@ -240,7 +245,7 @@ def test_subprocess_workers_give_the_same_trajectories():
         n_envs=3,
         seed=2,
         wrapper_kwargs={"order": "random"},
-        vec_env_kwargs={"n_workers": 2, "start_method": "fork"},
+        vec_env_kwargs={**workers, "start_method": "fork"},
     )
     try:
         assert_same(single.reset(), multi.reset())
@@ -280,6 +285,34 @@ def test_ppo_on_both_paths_gives_identical_policies(env_id):
 
 def th_equal(p, q):
     return bool((p == q).all())
+
+
+def test_workers_on_simple_spread_give_the_same_trajectories():
+    """Float32 Box observations travel as one array per message (the packed wire format)."""
+    mpe2 = pytest.importorskip("mpe2.simple_spread_v3")
+    env_fn = lambda: mpe2.parallel_env(N=3, max_cycles=5)  # noqa: E731
+    rng = np.random.default_rng(0)
+    single = make_sequential_vec_env(env_fn, n_envs=4, seed=0)
+    multi = make_sequential_vec_env(
+        env_fn, n_envs=4, seed=0, vec_env_kwargs={"n_workers": 1, "main_envs": 2, "start_method": "fork"}
+    )
+    try:
+        assert_same(single.reset(), multi.reset())
+        for t in range(3 * 12):  # past two episode ends (terminal observations, auto-reset)
+            actions = rng.integers(0, 5, 4)
+            got, want = multi.step(actions), single.step(actions)
+            for x, y in zip(got[:3], want[:3], strict=True):
+                assert_same(x, y, f"step {t}")
+            assert_same(without_time(got[3]), without_time(want[3]), f"step {t} infos")
+    finally:
+        multi.close()
+
+
+def test_main_envs_needs_workers_and_leaves_the_workers_some():
+    with pytest.raises(ValueError, match="main_envs needs worker processes"):
+        SequentialVecEnv([TOYS["departures"]] * 2, main_envs=1)
+    with pytest.raises(ValueError, match=r"main_envs must be in \[0, 1\]"):
+        SequentialVecEnv([TOYS["departures"]] * 2, n_workers=1, main_envs=2, start_method="fork")
 
 
 def test_an_error_in_a_worker_reaches_the_main_process():

@@ -190,9 +190,9 @@ class VmasParallelEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         result = self._batch.reset([0], [seed], [options], False)[0]
         self.agents = list(result.agents)
-        return result.observations, result.infos
+        return dict(result.observations), result.infos
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         result = self._batch.step([0], [{a: np.asarray(actions[a]) for a in self.possible_agents}], False)[0]
         self.agents = list(result.agents)
-        return result.observations, result.rewards, result.terminations, result.truncations, result.infos
+        return dict(result.observations), result.rewards, result.terminations, result.truncations, result.infos

@@ -6,14 +6,15 @@ results, one per index. The vec env keeps every sub-step in its own process; onl
 sub-step of a round reaches a backend, so intermediate sub-steps never cross a process boundary.
 
 - :class:`LocalEnvBatch`: the envs in this process (the default).
-- :class:`SubprocEnvBatch`: the envs split over worker processes, stepped in parallel.
+- :class:`SubprocEnvBatch`: the envs split over worker processes, stepped in parallel; the main
+  process can step a share of them itself meanwhile (``main_envs``).
 - :class:`seqmarl.adapters.vmas.VmasEnvBatch`: one natively batched VMAS simulator.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from multiprocessing.connection import Connection
 from typing import Any, NamedTuple
 
@@ -37,7 +38,7 @@ class EnvSpec(NamedTuple):
 class ResetResult(NamedTuple):
     """One env's ``reset``: PettingZoo ``(observations, infos)``, its ``agents`` and ``state()``."""
 
-    observations: dict[str, Any]
+    observations: Mapping[str, Any]
     infos: dict[str, Any]
     agents: list[str]
     state: Any
@@ -46,13 +47,73 @@ class ResetResult(NamedTuple):
 class StepResult(NamedTuple):
     """One env's ``step``: the 5 PettingZoo dicts, ``agents`` after the step and ``state()``."""
 
-    observations: dict[str, Any]
+    observations: Mapping[str, Any]
     rewards: dict[str, Any]
     terminations: dict[str, Any]
     truncations: dict[str, Any]
     infos: dict[str, Any]
     agents: list[str]
     state: Any
+
+
+class StackedObservations(Mapping[str, Any]):
+    """A PettingZoo observation dict whose arrays are the rows of one array.
+
+    Workers send observations this way (one array per message instead of one per agent); reading
+    ``obs[agent]`` gives the same values, dtype and shape as the env's own array. :attr:`block`
+    lets a reader copy them all at once.
+
+    :param agents: the dict's keys, in the env's order.
+    :param block: ``block[k]`` is the observation of ``agents[k]``.
+    """
+
+    __slots__ = ("_rows", "agents", "block")
+
+    def __init__(self, agents: tuple[str, ...], block: np.ndarray) -> None:
+        self.agents = agents
+        self.block = block
+        self._rows: dict[str, int] | None = None
+
+    def rows(self) -> dict[str, int]:
+        """``{agent: its row in block}``."""
+        if self._rows is None:
+            self._rows = {agent: k for k, agent in enumerate(self.agents)}
+        return self._rows
+
+    def __getitem__(self, agent: str) -> np.ndarray:
+        return self.block[self.rows()[agent]]
+
+    def __contains__(self, agent: object) -> bool:
+        return agent in self.rows()
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.agents)
+
+    def __len__(self) -> int:
+        return len(self.agents)
+
+    def __repr__(self) -> str:
+        return f"StackedObservations({dict(self)!r})"
+
+
+class JointActions(list):
+    """The joint actions of one ``step`` call: a list of ``{agent: action}`` dicts, one per index.
+
+    :attr:`packed` optionally holds the same actions compactly, ``(agents, values)``: the dict
+    of row ``k`` is ``dict(zip(agents[k], values[k]))`` (``values[k]`` may have more columns).
+    :class:`SubprocEnvBatch` sends that form to its workers: one array instead of one pickled
+    numpy scalar per agent.
+    """
+
+    packed: tuple[list[list[str]], np.ndarray] | None = None
+
+    @classmethod
+    def from_packed(cls, agents: list[list[str]], values: np.ndarray) -> JointActions:
+        """The dicts of a packed form (the workers' side)."""
+        # a row has a column per possible agent; a round may have fewer
+        joints = cls(dict(zip(names, row, strict=False)) for names, row in zip(agents, values, strict=True))
+        joints.packed = (agents, values)
+        return joints
 
 
 class EnvBatch:
@@ -70,6 +131,16 @@ class EnvBatch:
         self, indices: Sequence[int], joint_actions: Sequence[dict[str, Any]], with_state: bool
     ) -> list[StepResult]:
         raise NotImplementedError
+
+    def step_parts(
+        self, indices: Sequence[int], joint_actions: Sequence[dict[str, Any]], with_state: bool
+    ) -> Iterator[tuple[list[int], list[StepResult]]]:
+        """``step``, answered in parts as they complete: ``(positions in indices, their results)``.
+
+        The caller may work on a part while the rest still steps (:class:`SubprocEnvBatch`).
+        It must exhaust or ``close()`` the iterator. Default: one part, from :meth:`step`.
+        """
+        yield list(range(len(indices))), self.step(indices, joint_actions, with_state)
 
     def get_attr(self, name: str, indices: Sequence[int]) -> list[Any]:
         raise NotImplementedError
@@ -97,6 +168,14 @@ def spec_of(env: Any) -> EnvSpec:
     )
 
 
+def _check_same_agents(spec: EnvSpec, other: Sequence[str]) -> None:
+    if list(other) != spec.possible_agents:
+        raise ValueError(
+            f"The env copies have different possible_agents ({list(other)} vs "
+            f"{spec.possible_agents}); every copy must be the same multi-agent env."
+        )
+
+
 class LocalEnvBatch(EnvBatch):
     """PettingZoo envs in this process, built from factories.
 
@@ -113,11 +192,7 @@ class LocalEnvBatch(EnvBatch):
         self.num_envs = len(self.envs)
         self.spec = spec_of(self.envs[0])
         for env in self.envs[1:]:
-            if list(env.possible_agents) != self.spec.possible_agents:
-                raise ValueError(
-                    f"The env copies have different possible_agents ({list(env.possible_agents)} vs "
-                    f"{self.spec.possible_agents}); every copy must be the same multi-agent env."
-                )
+            _check_same_agents(self.spec, env.possible_agents)
 
     def reset(
         self, indices: Sequence[int], seeds: Sequence[int | None], options: Sequence[dict | None], with_state: bool
@@ -155,6 +230,60 @@ class LocalEnvBatch(EnvBatch):
             env.close()
 
 
+# ---------------------------------------------------------------------- the wire format
+def pack_results(results: Sequence[ResetResult | StepResult]) -> tuple[np.ndarray | None, list[tuple]]:
+    """Results in a compact form for a pipe: the observation arrays of all of them in one array.
+
+    A result whose observation dict holds only numpy arrays of one shape and dtype (the first
+    such array's) gives ``(tuple of its agents, *other fields)``; any other keeps its dict.
+    """
+    arrays: list[np.ndarray] = []
+    rows = []
+    shape, dtype = None, None
+    for result in results:
+        observations = result.observations
+        fields = tuple(result)
+        if type(observations) is dict and observations:
+            values = list(observations.values())
+            if shape is None and type(values[0]) is np.ndarray:
+                shape, dtype = values[0].shape, values[0].dtype
+            if all(type(v) is np.ndarray and v.shape == shape and v.dtype == dtype for v in values):
+                arrays.extend(values)
+                fields = (tuple(observations), *fields[1:])
+        rows.append(fields)
+    return (np.stack(arrays) if arrays else None), rows
+
+
+def unpack_results(packed: tuple[np.ndarray | None, list[tuple]], kind: type) -> list[Any]:
+    """The results of :func:`pack_results`, as ``kind`` (``StepResult`` or ``ResetResult``)."""
+    block, rows = packed
+    results = []
+    start = 0
+    for fields in rows:
+        observations = fields[0]
+        if type(observations) is tuple:
+            assert block is not None
+            stop = start + len(observations)
+            fields = (StackedObservations(observations, block[start:stop]), *fields[1:])
+            start = stop
+        results.append(kind(*fields))
+    return results
+
+
+def _pack_joints(joint_actions: Sequence[dict[str, Any]], positions: Sequence[int]) -> Any:
+    packed = getattr(joint_actions, "packed", None)
+    if packed is None:
+        return [joint_actions[p] for p in positions]
+    agents, values = packed
+    return ("packed", [agents[p] for p in positions], values[np.asarray(positions, dtype=np.int64)])
+
+
+def _unpack_joints(message: Any) -> Sequence[dict[str, Any]]:
+    if isinstance(message, tuple) and message and message[0] == "packed":
+        return JointActions.from_packed(message[1], message[2])
+    return message
+
+
 def _worker(remote: Connection, parent_remote: Connection, payload: bytes) -> None:
     parent_remote.close()
     batch: LocalEnvBatch | None = None
@@ -163,11 +292,17 @@ def _worker(remote: Connection, parent_remote: Connection, payload: bytes) -> No
         remote.send(("ok", batch.spec))
         while True:
             command, args = remote.recv()
-            if command == "close":
+            if command == "step":
+                indices, joints, with_state = args
+                remote.send(("ok", pack_results(batch.step(indices, _unpack_joints(joints), with_state))))
+            elif command == "reset":
+                remote.send(("ok", pack_results(batch.reset(*args))))
+            elif command == "close":
                 batch.close()
                 remote.send(("ok", None))
                 break
-            remote.send(("ok", getattr(batch, command)(*args)))
+            else:
+                remote.send(("ok", getattr(batch, command)(*args)))
     except KeyboardInterrupt:
         pass
     except EOFError:  # the main process went away
@@ -181,34 +316,59 @@ def _worker(remote: Connection, parent_remote: Connection, payload: bytes) -> No
         remote.close()
 
 
-class SubprocEnvBatch(EnvBatch):
-    """The envs split into contiguous chunks over ``n_workers`` processes, stepped in parallel.
+#: where an env lives: ``_LOCAL`` (the main process) or a worker's number
+_LOCAL = -1
 
-    Each call sends every involved worker its share first and then collects the answers, so
-    envs with a costly ``step`` use all cores. Only real env steps (the last sub-step of a
-    round) and resets travel; the sequential sub-steps stay in the main process.
+
+class SubprocEnvBatch(EnvBatch):
+    """The envs split over ``n_workers`` processes, stepped in parallel; optionally a share in this one.
+
+    Each call sends every involved worker its share first, then steps the ``main_envs`` envs
+    kept in this process (so it works too instead of waiting), then collects the workers'
+    answers. Only real env steps (the last sub-step of a round) and resets travel; the
+    sequential sub-steps stay in the main process. Observations travel as one array per
+    message and joint actions as one array (:func:`pack_results`, :class:`JointActions`).
+
+    With ``c`` cores, ``n_workers = c - 1`` and ``main_envs`` a bit under ``num_envs / c`` keep
+    every core busy during the real step (the main process also reads every copy's result).
 
     :param env_fns: factories of the PettingZoo envs; they are pickled with ``cloudpickle``.
-    :param n_workers: number of worker processes (at most ``len(env_fns)``).
+    :param n_workers: number of worker processes (at most ``len(env_fns) - main_envs``).
     :param start_method: ``multiprocessing`` start method; default ``"forkserver"`` where
         available, else ``"spawn"`` (as SB3's ``SubprocVecEnv``). ``"fork"`` starts fastest.
+    :param main_envs: how many envs (the first ones) this process steps itself; the others are
+        split into contiguous chunks over the workers.
     """
 
-    def __init__(self, env_fns: Sequence[Callable[[], Any]], n_workers: int, start_method: str | None = None) -> None:
+    def __init__(
+        self,
+        env_fns: Sequence[Callable[[], Any]],
+        n_workers: int,
+        start_method: str | None = None,
+        main_envs: int = 0,
+    ) -> None:
         if n_workers < 1:
             raise ValueError(f"n_workers must be at least 1, got {n_workers}.")
         if not env_fns:
             raise ValueError("A batch needs at least one env factory.")
         self.num_envs = len(env_fns)
-        n_workers = min(n_workers, self.num_envs)
+        if not 0 <= main_envs < self.num_envs:
+            raise ValueError(
+                f"main_envs must be in [0, {self.num_envs - 1}] (the workers need at least one env), got {main_envs}."
+            )
+        self.main_envs = main_envs
+        n_workers = min(n_workers, self.num_envs - main_envs)
         if start_method is None:
             start_method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
         ctx = mp.get_context(start_method)
-        chunks = np.array_split(np.arange(self.num_envs), n_workers)
-        #: global index -> (worker, index inside the worker)
-        self._where = [(w, k) for w, chunk in enumerate(chunks) for k in range(len(chunk))]
+        chunks = np.array_split(np.arange(main_envs, self.num_envs), n_workers)
+        #: global index -> (worker or _LOCAL, index inside it)
+        self._where = [(_LOCAL, k) for k in range(main_envs)]
+        self._where += [(w, k) for w, chunk in enumerate(chunks) for k in range(len(chunk))]
         self.remotes: list[Connection] = []
         self.processes = []
+        self.closed = False
+        self.local: LocalEnvBatch | None = None
         for chunk in chunks:
             remote, work_remote = ctx.Pipe()
             payload = cloudpickle.dumps([env_fns[i] for i in chunk])
@@ -217,12 +377,17 @@ class SubprocEnvBatch(EnvBatch):
             work_remote.close()
             self.remotes.append(remote)
             self.processes.append(process)
-        self.closed = False
-        specs = [self._receive(remote) for remote in self.remotes]
+        try:
+            specs = [self._receive(remote) for remote in self.remotes]
+            if main_envs:
+                self.local = LocalEnvBatch(env_fns[:main_envs])
+                specs.insert(0, self.local.spec)
+        except BaseException:
+            self.close()
+            raise
         self.spec = specs[0]
         for spec in specs[1:]:
-            if spec.possible_agents != self.spec.possible_agents:
-                raise ValueError("The env copies have different possible_agents; every copy must be the same env.")
+            _check_same_agents(self.spec, spec.possible_agents)
 
     @staticmethod
     def _receive(remote: Connection) -> Any:
@@ -231,49 +396,97 @@ class SubprocEnvBatch(EnvBatch):
             raise value
         return value
 
-    def _call(self, command: str, indices: Sequence[int], per_index: Sequence[Sequence[Any]], *extra: Any) -> list[Any]:
-        """Run ``command`` for ``indices`` on their workers in parallel; answers in ``indices`` order."""
-        groups: dict[int, tuple[list[int], list[int], list[list[Any]]]] = {}
+    def _groups(self, indices: Sequence[int]) -> dict[int, tuple[list[int], list[int]]]:
+        """``{worker or _LOCAL: (positions in indices, indices inside it)}``."""
+        groups: dict[int, tuple[list[int], list[int]]] = {}
+        where = self._where
         for position, i in enumerate(indices):
-            worker, local = self._where[i]
-            group = groups.setdefault(worker, ([], [], [[] for _ in per_index]))
+            worker, local = where[i]
+            group = groups.get(worker)
+            if group is None:
+                group = groups[worker] = ([], [])
             group[0].append(position)
             group[1].append(local)
-            for column, values in zip(group[2], per_index, strict=True):
-                column.append(values[position])
-        for worker, (_, local_indices, columns) in groups.items():
-            self.remotes[worker].send((command, (local_indices, *columns, *extra)))
-        answers: list[Any] = [None] * len(indices)
+        return groups
+
+    def _parts(
+        self,
+        command: str,
+        indices: Sequence[int],
+        local_args: Callable[[list[int], list[int]], tuple],
+        worker_args: Callable[[list[int], list[int]], tuple],
+        kind: type,
+    ) -> Iterator[tuple[list[int], list[Any]]]:
+        """Send ``command`` to the workers, run this process's share, then yield the workers' answers.
+
+        Yields ``(positions in indices, results)``; raises the first error once every answer is in.
+        """
+        groups = self._groups(indices)
+        local = groups.pop(_LOCAL, None)
+        for worker, (positions, local_indices) in groups.items():
+            self.remotes[worker].send((command, worker_args(positions, local_indices)))
+        pending = list(groups)
         error: BaseException | None = None
-        for worker, (positions, _, _) in groups.items():  # collect every answer, so the pipes stay in step
-            status, value = self.remotes[worker].recv()
-            if status == "error":
-                error = error or value
-                continue
-            for position, answer in zip(positions, value, strict=True):
-                answers[position] = answer
+        try:
+            if local is not None:
+                assert self.local is not None
+                try:
+                    results = getattr(self.local, command)(*local_args(*local))
+                except Exception as local_error:
+                    error = local_error
+                else:
+                    yield local[0], results
+            while pending:
+                worker = pending.pop(0)
+                status, value = self.remotes[worker].recv()
+                if status == "error":
+                    error = error or value
+                elif error is None:
+                    yield groups[worker][0], unpack_results(value, kind)
+        finally:  # collect every answer, so the pipes stay in step (also when the caller stops early)
+            for worker in pending:
+                status, value = self.remotes[worker].recv()
+                if status == "error":
+                    error = error or value
         if error is not None:
             raise error
+
+    def _gather(self, parts: Iterator[tuple[list[int], list[Any]]], n: int) -> list[Any]:
+        answers: list[Any] = [None] * n
+        for positions, results in parts:
+            for position, result in zip(positions, results, strict=True):
+                answers[position] = result
         return answers
 
     def reset(
         self, indices: Sequence[int], seeds: Sequence[int | None], options: Sequence[dict | None], with_state: bool
     ) -> list[ResetResult]:
-        return self._call("reset", indices, [seeds, options], with_state)
+        def args(positions: list[int], local: list[int]) -> tuple:
+            return local, [seeds[p] for p in positions], [options[p] for p in positions], with_state
+
+        return self._gather(self._parts("reset", indices, args, args, ResetResult), len(indices))
+
+    def step_parts(
+        self, indices: Sequence[int], joint_actions: Sequence[dict[str, Any]], with_state: bool
+    ) -> Iterator[tuple[list[int], list[StepResult]]]:
+        def local_args(positions: list[int], local: list[int]) -> tuple:
+            return local, [joint_actions[p] for p in positions], with_state
+
+        def worker_args(positions: list[int], local: list[int]) -> tuple:
+            return local, _pack_joints(joint_actions, positions), with_state
+
+        return self._parts("step", indices, local_args, worker_args, StepResult)
 
     def step(
         self, indices: Sequence[int], joint_actions: Sequence[dict[str, Any]], with_state: bool
     ) -> list[StepResult]:
-        return self._call("step", indices, [joint_actions], with_state)
+        return self._gather(self.step_parts(indices, joint_actions, with_state), len(indices))
 
     def get_attr(self, name: str, indices: Sequence[int]) -> list[Any]:
         return self._call_each("get_attr", indices, name)
 
     def set_attr(self, name: str, value: Any, indices: Sequence[int]) -> None:
-        for i in indices:
-            worker, local = self._where[i]
-            self.remotes[worker].send(("set_attr", (name, value, [local])))
-            self._receive(self.remotes[worker])
+        self._call_each("set_attr", indices, name, value)
 
     def env_method(self, name: str, args: tuple, kwargs: dict, indices: Sequence[int]) -> list[Any]:
         return self._call_each("env_method", indices, name, args, kwargs)
@@ -282,19 +495,31 @@ class SubprocEnvBatch(EnvBatch):
         answers = []
         for i in indices:
             worker, local = self._where[i]
-            self.remotes[worker].send((command, (*args, [local])))
-            answers.append(self._receive(self.remotes[worker])[0])
+            if worker == _LOCAL:
+                assert self.local is not None
+                answer = getattr(self.local, command)(*args, [local])
+            else:
+                self.remotes[worker].send((command, (*args, [local])))
+                answer = self._receive(self.remotes[worker])
+            answers.append(None if answer is None else answer[0])
         return answers
 
     def close(self) -> None:
         if self.closed:
             return
+        self.closed = True
+        if self.local is not None:
+            self.local.close()
         for remote in self.remotes:
             try:
                 remote.send(("close", None))
                 remote.recv()
-            except (BrokenPipeError, EOFError):
+            except (BrokenPipeError, EOFError, OSError):
                 pass
         for process in self.processes:
             process.join(timeout=5)
-        self.closed = True
+            if process.is_alive():  # pragma: no cover - a worker stuck in its env
+                process.terminate()
+                process.join(timeout=1)
+        for remote in self.remotes:
+            remote.close()

@@ -20,7 +20,15 @@ from gymnasium.utils import seeding
 from stable_baselines3.common.monitor import Monitor, ResultsWriter
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from seqmarl.sequential.backends import EnvBatch, LocalEnvBatch, ResetResult, StepResult, SubprocEnvBatch
+from seqmarl.sequential.backends import (
+    EnvBatch,
+    JointActions,
+    LocalEnvBatch,
+    ResetResult,
+    StackedObservations,
+    StepResult,
+    SubprocEnvBatch,
+)
 from seqmarl.sequential.batched_actions import BatchedActionMap
 from seqmarl.sequential.encoding import ObservationMode, SequentialEncoder
 from seqmarl.sequential.round import (
@@ -65,6 +73,8 @@ class SequentialVecEnv(VecEnv):
     :param share_actions: show the previous agents' actions (``False``: the shared-policy baseline).
     :param n_workers: ``0`` steps the envs in this process; ``k >= 1`` in ``k`` worker processes.
     :param start_method: ``multiprocessing`` start method of the workers (see :class:`SubprocEnvBatch`).
+    :param main_envs: with workers, how many envs this process steps itself while the workers
+        step theirs (see :class:`SubprocEnvBatch`; on 2 cores: ``n_workers=1`` and ``main_envs`` a bit under half``).
     :param monitor_dir: where to write SB3 ``Monitor`` CSV files ``<rank>.monitor.csv`` (``None``: none).
     """
 
@@ -79,11 +89,14 @@ class SequentialVecEnv(VecEnv):
         n_workers: int = 0,
         start_method: str | None = None,
         monitor_dir: str | None = None,
+        main_envs: int = 0,
     ) -> None:
         if isinstance(env_fns, EnvBatch):
             self.batch: EnvBatch = env_fns
         elif n_workers > 0:
-            self.batch = SubprocEnvBatch(list(env_fns), n_workers, start_method)
+            self.batch = SubprocEnvBatch(list(env_fns), n_workers, start_method, main_envs)
+        elif main_envs:
+            raise ValueError("main_envs needs worker processes (n_workers >= 1).")
         else:
             self.batch = LocalEnvBatch(list(env_fns))
         spec = self.batch.spec
@@ -130,6 +143,12 @@ class SequentialVecEnv(VecEnv):
             for a, space in spec.observation_spaces.items()
             if isinstance(space, spaces.Box) and space.dtype == np.float32
         }
+        # With every agent such a Box of one size, a whole round's observations are one copy.
+        dims = set(self._plain_box.values())
+        self._uniform_dim = dims.pop() if len(self._plain_box) == enc.n_agents and len(dims) == 1 else None
+        self._fixed_order = isinstance(order, str) and order == "fixed"
+        #: copies whose masks are their agents' defaults (no env mask seen since the last write)
+        self._default_masks = np.zeros(n_envs, dtype=bool)
         self._rngs: list[np.random.Generator | None] = [None] * n_envs
         #: real env steps of each copy over its lifetime (``SequentialEnv.real_steps``)
         self.real_steps = np.zeros(n_envs, dtype=np.int64)
@@ -166,8 +185,7 @@ class SequentialVecEnv(VecEnv):
             if seed is not None:
                 self._rngs[i] = seeding.np_random(seed)[0]
         results = self.batch.reset(indices, seeds, options, self.encoder.includes_state)
-        for i, result in zip(indices, results, strict=True):
-            self._begin_episode(i, result)
+        self._begin_episodes(indices, results)
         self._reset_seeds()
         self._reset_options()
         self._started = True
@@ -191,15 +209,18 @@ class SequentialVecEnv(VecEnv):
         rewards = np.zeros(self.num_envs, dtype=np.float32)
         dones = np.zeros(self.num_envs, dtype=bool)
         ending = np.flatnonzero(self._pos >= self._round_len)
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        if ending.size:
-            self._end_rounds(ending.tolist(), rewards, dones, infos)
-        names = self._names[self._order_idx[rows, self._pos]]
-        for i, info in enumerate(infos):
+        if not ending.size:  # an intermediate sub-step of every copy
+            acting = self._order_idx[rows, self._pos]
+            infos = [{"acting_agent": name, "TimeLimit.truncated": False} for name in self._names[acting].tolist()]
+            return self._observe(acting), rewards, dones, infos
+        infos = [{} for _ in range(self.num_envs)]
+        self._end_rounds(ending.tolist(), rewards, dones, infos)
+        acting = self._order_idx[rows, self._pos]
+        for info, name in zip(infos, self._names[acting].tolist(), strict=True):
             if not info:
-                info["acting_agent"] = names[i]
+                info["acting_agent"] = name
                 info["TimeLimit.truncated"] = False
-        return self._observe(), rewards, dones, infos
+        return self._observe(acting), rewards, dones, infos
 
     def action_masks(self) -> np.ndarray:
         """Valid actions of every copy's acting agent, shape ``(num_envs, n_actions)`` (MaskablePPO's format)."""
@@ -260,92 +281,196 @@ class SequentialVecEnv(VecEnv):
             rng = self._rngs[i] = seeding.np_random()[0]
         return rng
 
-    def _observe(self) -> VecEnvObs:
+    def _observe(self, acting: np.ndarray | None = None) -> VecEnvObs:
         rows = self._rows
-        acting = self._order_idx[rows, self._pos]
+        if acting is None:
+            acting = self._order_idx[rows, self._pos]
         state = self._state if self.encoder.includes_state else None
         return self.encoder.encode(self._own[rows, acting], acting, self._slots, state)
 
-    def _begin_episode(self, i: int, result: ResetResult) -> dict[str, Any]:
-        live = live_agents(self.encoder.agents, result.agents)
-        if not live:
+    def _begin_episodes(self, copies: list[int], results: list[ResetResult]) -> None:
+        lives = [live_agents(self.encoder.agents, result.agents) for result in results]
+        if not all(lives):
             raise ValueError("The PettingZoo env has no live agents right after reset().")
-        self._begin_round(i, live, result.observations, result.infos, result.state)
-        self._ep_return[i] = 0.0
-        self._ep_len[i] = 0
-        self.reset_infos[i] = {"acting_agent": self._order_names[i][0], "pettingzoo_infos": result.infos}
-        return self.reset_infos[i]
+        self._begin_rounds(copies, lives, results)
+        for i, result in zip(copies, results, strict=True):
+            self._ep_return[i] = 0.0
+            self._ep_len[i] = 0
+            self.reset_infos[i] = {"acting_agent": self._order_names[i][0], "pettingzoo_infos": result.infos}
 
-    def _begin_round(self, i: int, live: list[str], observations: Mapping, infos: Mapping | None, state: Any) -> None:
-        """Set up copy ``i``'s round: the rules of :class:`~seqmarl.sequential.round.Round`."""
+    def _begin_rounds(self, copies: list[int], lives: list[list[str]], results: Sequence[Any]) -> None:
+        """Set up the rounds of ``copies``: the rules of :class:`~seqmarl.sequential.round.Round`.
+
+        :param lives: each copy's live agents.
+        :param results: each copy's :class:`StepResult` or :class:`ResetResult`.
+        """
         enc = self.encoder
-        order = draw_order(self._order_fn, live, self._rng(i))
-        missing = [agent for agent in order if agent not in observations]
-        if missing:
-            raise ValueError(f"The env returned no observation for the live agents {missing}.")
-        infos = infos or {}
-        self._order_names[i] = order
-        self._round_len[i] = len(order)
-        self._pos[i] = 0
-        self._slots[i] = 0.0
-        index, plain = enc.agent_index, self._plain_box
-        for k, agent in enumerate(order):
+        dim = self._uniform_dim
+        # The common case, done for all copies at once: every agent has a float32 Box observation
+        # of one size and there is no env mask, so the encoder's rules reduce to a float32 copy of
+        # the observations and the default masks.
+        batch: list[int] = []
+        arrays: list[np.ndarray] = []
+        one_by_one: list[tuple[int, list[str], Any]] = []
+        for i, live, result in zip(copies, lives, results, strict=True):
+            observations = result.observations
+            order = list(live) if self._fixed_order else draw_order(self._order_fn, live, self._rng(i))
+            stacked = type(observations) is StackedObservations and observations.agents == tuple(order)
+            if not stacked and not all(agent in observations for agent in order):
+                missing = [agent for agent in order if agent not in observations]
+                raise ValueError(f"The env returned no observation for the live agents {missing}.")
+            if order != self._order_names[i]:
+                self._order_names[i] = order
+                self._round_len[i] = len(order)
+                self._order_idx[i, : len(order)] = [enc.agent_index[agent] for agent in order]
+            infos = result.infos or {}
+            if dim is not None and all(type(info) is dict and not info for info in infos.values()):
+                batch.append(i)
+                if stacked:  # sent as one array by a worker
+                    arrays.extend(observations.block)
+                else:
+                    arrays.extend([observations[agent] for agent in order])
+            else:
+                one_by_one.append((i, order, result))
+        rows = np.asarray(copies, dtype=np.int64)
+        self._pos[rows] = 0
+        self._slots[rows] = 0.0
+        if batch and not self._fill_batch(batch, arrays):
+            one_by_one += [(i, self._order_names[i], results[copies.index(i)]) for i in batch]
+        for i, order, result in one_by_one:
+            self._fill_round(i, order, result.observations, result.infos or {})
+        if enc.includes_state:
+            for i, result in zip(copies, results, strict=True):
+                self._state[i] = enc.flatten_state(result.state)
+
+    def _fill_batch(self, batch: list[int], arrays: list[np.ndarray]) -> bool:
+        """Own observations and default masks of the copies ``batch``, from their agents' ``arrays``.
+
+        :return: ``False`` (nothing written) unless every array is float32 of the agents' size.
+        """
+        dim = int(self._uniform_dim)  # type: ignore[arg-type]
+        try:
+            block = np.stack(arrays)
+        except (ValueError, TypeError):
+            return False  # the agent-by-agent path words the error
+        # float32 throughout: the agent-by-agent float32 copy, value for value
+        if block.dtype != np.float32 or block.size != len(arrays) * dim:
+            return False
+        rows = np.asarray(batch, dtype=np.int64)
+        lengths = self._round_len[rows]
+        if bool(np.all(lengths == self.encoder.n_agents)):
+            self._own[rows[:, None], self._order_idx[rows], :dim] = block.reshape(len(batch), -1, dim)
+        else:
+            columns = np.concatenate([self._order_idx[i, :n] for i, n in zip(batch, lengths.tolist(), strict=True)])
+            self._own[np.repeat(rows, lengths), columns, :dim] = block.reshape(-1, dim)
+        stale = rows[~self._default_masks[rows]]
+        if stale.size:
+            self._masks[stale] = self._actions.default_masks
+            self._default_masks[stale] = True
+        return True
+
+    def _fill_round(self, i: int, order: list[str], observations: Mapping, infos: Mapping) -> None:
+        """Own observations and masks of copy ``i``'s round, agent by agent."""
+        enc = self.encoder
+        index, plain, default_masks = enc.agent_index, self._plain_box, self._actions.default_masks
+        self._default_masks[i] = False
+        for agent in order:
             a = index[agent]
-            self._order_idx[i, k] = a
             dim = plain.get(agent)
             info = infos.get(agent)
-            has_info_mask = isinstance(info, Mapping) and info.get("action_mask") is not None
-            if dim is None or has_info_mask:
+            if dim is None or (isinstance(info, Mapping) and info.get("action_mask") is not None):
                 self._own[i, a], self._masks[i, a] = enc.agent_input(agent, observations[agent], info)
             else:
-                # Fast path (the common case): a float32 Box observation and no env mask, where the
-                # encoder's rules reduce to a copy and the agent's default mask.
+                # A float32 Box observation and no env mask: the encoder's rules reduce to a copy and
+                # the agent's default mask.
                 self._own[i, a, :dim] = np.asarray(observations[agent], dtype=np.float32).reshape(dim)
-                self._masks[i, a] = self._actions.default_masks[a]
-        if enc.includes_state:
-            self._state[i] = enc.flatten_state(state)
+                self._masks[i, a] = default_masks[a]
+
+    def _joint_actions(self, ending: list[int]) -> JointActions:
+        """The joint actions of the copies in ``ending``, in their acting order."""
+        names = [self._order_names[i] for i in ending]
+        rows = np.asarray(ending, dtype=np.int64)
+        values = self._actions.values(self._executed[rows])
+        if values is not None:  # one array: (copy, agent index, ...) -> (copy, acting position, ...)
+            order = self._order_idx[rows].reshape(len(ending), -1, *([1] * (values.ndim - 2)))
+            return JointActions.from_packed(names, np.take_along_axis(values, order, axis=1))
+        value, index = self._actions.value, self.encoder.agent_index
+        return JointActions(
+            {agent: value(index[agent], self._executed[i, index[agent]]) for agent in order}
+            for i, order in zip(ending, names, strict=True)
+        )
 
     def _end_rounds(self, ending: list[int], rewards: np.ndarray, dones: np.ndarray, infos: list[dict]) -> None:
-        """Step the real envs of the copies whose round is complete, then start their next round."""
-        value = self._actions.value
-        index = self.encoder.agent_index
-        joints = [
-            {agent: value(index[agent], self._executed[i, index[agent]]) for agent in self._order_names[i]}
-            for i in ending
-        ]
-        with_state = self.encoder.includes_state
-        results = self.batch.step(ending, joints, with_state)
-        finished: list[int] = []
-        for i, joint, result in zip(ending, joints, results, strict=True):
-            if self._after_real_step(i, joint, result, rewards, dones, infos):
-                finished.append(i)
-        if finished:
-            resets = self.batch.reset(finished, [None] * len(finished), [None] * len(finished), with_state)
-            for i, reset in zip(finished, resets, strict=True):
-                self._begin_episode(i, reset)
+        """Step the real envs of the copies whose round is complete, then start their next round.
 
-    def _after_real_step(
-        self, i: int, joint: dict, result: StepResult, rewards: np.ndarray, dones: np.ndarray, infos: list[dict]
-    ) -> bool:
-        """``SequentialEnv.step``'s round end for copy ``i``, plus Monitor; ``True`` if the episode ended."""
-        self.real_steps[i] += 1
-        reward = checked_team_reward(self._team_reward_fn, result.rewards, int(self.real_steps[i]))
-        rewards[i] = reward
-        self._ep_return[i] += reward
-        info: dict[str, Any] = {
-            "round_end": True,
-            "joint_action": joint,
-            "agent_rewards": dict(result.rewards),
-            "pettingzoo_infos": result.infos,
-        }
-        infos[i] = info
+        With worker processes, the copies whose results are in are processed while the others
+        still step.
+        """
+        joints = self._joint_actions(ending)
+        with_state = self.encoder.includes_state
+        finished: list[int] = []
+        parts = self.batch.step_parts(ending, joints, with_state)
+        try:
+            for positions, results in parts:
+                copies = [ending[p] for p in positions]
+                finished += self._after_real_steps(
+                    copies, [joints[p] for p in positions], results, rewards, dones, infos
+                )
+        finally:
+            close = getattr(parts, "close", None)
+            if close is not None:
+                close()
+        if finished:
+            finished.sort()
+            resets = self.batch.reset(finished, [None] * len(finished), [None] * len(finished), with_state)
+            self._begin_episodes(finished, resets)
+
+    def _after_real_steps(
+        self,
+        copies: list[int],
+        joints: list[dict],
+        results: list[StepResult],
+        rewards: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict],
+    ) -> list[int]:
+        """``SequentialEnv.step``'s round end for ``copies``, plus Monitor; returns those whose episode ended."""
+        enc = self.encoder
+        rows = np.asarray(copies, dtype=np.int64)
+        self.real_steps[rows] += 1
+        real_steps = self.real_steps[rows].tolist()
+        continuing: list[int] = []
+        lives: list[list[str]] = []
+        continuing_results: list[StepResult] = []
+        finished: list[int] = []
+        for i, joint, result, real_step in zip(copies, joints, results, real_steps, strict=True):
+            reward = checked_team_reward(self._team_reward_fn, result.rewards, real_step)
+            rewards[i] = reward
+            self._ep_return[i] += reward
+            infos[i] = {
+                "round_end": True,
+                "joint_action": joint,
+                "agent_rewards": dict(result.rewards),
+                "pettingzoo_infos": result.infos,
+            }
+            live = live_agents(enc.agents, result.agents, result.terminations, result.truncations)
+            if live:
+                continuing.append(i)
+                lives.append(live)
+                continuing_results.append(result)
+            else:
+                finished.append(i)
+                self._end_episode(i, result, infos[i], dones)
+        if continuing:
+            self._begin_rounds(continuing, lives, continuing_results)
+            for i in continuing:
+                info = infos[i]
+                info["acting_agent"] = self._order_names[i][0]
+                info["TimeLimit.truncated"] = False
+        return finished
+
+    def _end_episode(self, i: int, result: StepResult, info: dict[str, Any], dones: np.ndarray) -> None:
         ended = self._order_names[i]
-        live = live_agents(self.encoder.agents, result.agents, result.terminations, result.truncations)
-        if live:
-            self._begin_round(i, live, result.observations, result.infos, result.state)
-            info["acting_agent"] = self._order_names[i][0]
-            info["TimeLimit.truncated"] = False
-            return False
         terminated = ended_by_termination(ended, result.terminations)
         info["acting_agent"] = None
         dones[i] = True
@@ -359,4 +484,3 @@ class SequentialVecEnv(VecEnv):
             self._writers[i].write_row(episode)
         info["episode"] = episode
         info["terminal_observation"] = final_observation(self.encoder, ended[0], result.observations, result.state)
-        return True

@@ -80,6 +80,22 @@ class BatchedActionMap:
             return self._map_box(acting, actions)
         return self._map_discrete(acting, actions, masks)
 
+    def values(self, executed: np.ndarray) -> np.ndarray | None:
+        """:meth:`value` of many rows at once, when every agent's value has one shape and dtype.
+
+        :param executed: executed actions, shape ``(*batch, n_components)``.
+        :return: ``out`` with ``out[j]`` equal (values, dtype, shape) to ``value(k, executed[j])``
+            for every agent ``k``, shape ``batch`` or ``(*batch, d)``; ``None`` when the agents'
+            values differ in shape or dtype (heterogeneous Box actions).
+        """
+        if self.kind == "discrete":
+            return executed[..., 0]
+        if self.kind == "multidiscrete":
+            return executed.copy()
+        if len(set(self._dtypes)) == 1 and bool(np.all(self._dims == self._dims[0])):
+            return executed[..., : self._dims[0]].astype(self._dtypes[0])
+        return None
+
     def value(self, agent_index: int, executed: np.ndarray) -> Any:
         """The executed action of one row in the form ``encoder.to_agent_action`` returns it."""
         if self.kind == "box":
@@ -92,6 +108,14 @@ class BatchedActionMap:
     def _map_discrete(self, acting: np.ndarray, actions: Any, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         array = np.asarray(actions)
         batch = acting.shape[0]
+        if self.n_components == 1 and array.shape == (batch,) and array.dtype == np.int64:
+            # What SB3 passes for a Discrete action space: one int64 choice per row.
+            rows = np.arange(batch)
+            if batch and int(array.min()) >= 0 and int(array.max()) < int(self._common[0]) and masks[rows, array].all():
+                executed = (array + self._start[acting, 0])[:, None]
+                encodings = np.zeros((batch, self.encoder.action_encoding_dim), dtype=np.float32)
+                encodings[rows, array] = 1.0
+                return executed, encodings
         choices = array.reshape(batch, -1) if array.size == batch * self.n_components else None
         ok = choices is not None
         if ok and not np.issubdtype(array.dtype, np.integer):
