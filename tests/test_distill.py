@@ -79,6 +79,30 @@ def test_predict_reads_only_each_agents_own_data():
             assert all(mixed[a] == 0 for a in others)  # their own masks are honoured
 
 
+def test_predict_batch_is_predict_per_dict():
+    """Many dicts in one network call: each dict's greedy actions are predict's, empty dicts stay empty."""
+    env = SequentialEnv(ToyEnv(n_agents=3))
+    policy = distill(untrained(PPO, env, n_steps=32, batch_size=32), lambda: ToyEnv(n_agents=3), n_samples=300,
+                     epochs=3, **FAST)  # fmt: skip
+    dicts, infos = [], []
+    for seed in range(4):
+        observations, info = ToyEnv(n_agents=3).reset(seed=seed)
+        if seed == 2:  # a departed agent and an env mask
+            del observations["a1"]
+            info["a0"] = {"action_mask": np.array([0, 1, 0])}
+        dicts.append(observations)
+        infos.append(info)
+    dicts.append({})
+    infos.append({})
+    batched = policy.predict_batch(dicts, infos=infos)
+    assert batched == [policy.predict(o, infos=i) for o, i in zip(dicts, infos, strict=True)]
+    assert batched[2]["a0"] == 1 and "a1" not in batched[2] and batched[4] == {}
+    with pytest.raises(ValueError, match="infos has 1 entries for 5 observation dicts"):
+        policy.predict_batch(dicts, infos=infos[:1])
+    with pytest.raises(TypeError, match="must be a dict"):
+        policy.predict_batch([np.zeros(2)])  # type: ignore[list-item]
+
+
 def test_decentralized_policy_round_trip(tmp_path, multitask_ppo):
     policy = distill(multitask_ppo, lambda: make("matrix-multitask"), n_samples=600, epochs=3, **FAST)
     policy.save(tmp_path / "policy.pt")

@@ -125,3 +125,29 @@ def test_state_must_be_given_when_observed():
     assert sorted(policy.predict(observations, state=env.state())) == ["a0", "a1", "a2"]
     mean, _ = evaluate_joint(policy, ToyEnv(with_state=True, episode_length=2), n_eval_episodes=1)
     assert mean == 3.0
+
+
+@pytest.mark.parametrize("order", ["fixed", "random"])
+def test_predict_batch_is_predict_row_by_row(order):
+    """One model query per sub-step for all rows gives each row what predict gives it alone."""
+    model = PPO("MlpPolicy", SequentialEnv(ToyEnv(departures={"a2": 2})), seed=0, device="cpu")
+    envs = [ToyEnv(departures={"a2": 1 + i % 2}) for i in range(4)]
+    steps = [env.reset(seed=i) for i, env in enumerate(envs)]
+    for _ in range(3):  # a2 departs after 1 or 2 steps: rows of different round lengths
+        observations = [obs for obs, _ in steps]
+        infos = [info for _, info in steps]
+        live = [list(env.agents) for env in envs]
+        batched = JointPolicy(model, ToyEnv(), order=order, seed=7).predict_batch(
+            observations, infos=infos, agents=live
+        )
+        single = JointPolicy(model, ToyEnv(), order=order, seed=7)
+        expected = [single.predict(o, infos=i, agents=a) for o, i, a in zip(observations, infos, live, strict=True)]
+        assert batched == expected
+        steps = [env.step(actions)[0::4] for env, actions in zip(envs, batched, strict=True)]
+
+
+def test_predict_batch_checks_its_lengths():
+    model = PPO("MlpPolicy", SequentialEnv(ToyEnv()), seed=0, device="cpu")
+    observations, infos = ToyEnv().reset(seed=0)
+    with pytest.raises(ValueError, match="infos has 1 entries for 2 observation dicts"):
+        JointPolicy(model, ToyEnv()).predict_batch([observations, observations], infos=[infos])
