@@ -7,6 +7,7 @@
 ``seq-batched``          :class:`seqmarl.SequentialVecEnv`, single process           (path a)
 ``seq-batched-2w``       the same, PettingZoo envs in 2 worker processes             (path a')
 ``seq-batched-1w+main``  1 worker steps 9 copies while the main process steps 7      (path a'')
+``seq-batched-1w+main-spin``  8 + 8 copies, both processes busy-polling the pipe (``spin_s=0.01``)
 ``seq-dummy``            ``DummyVecEnv(Monitor(SequentialEnv))``                     (path b)
 
 with the same random sub-step actions (no policy, no buffer), and reports seconds per 1,000 real
@@ -39,6 +40,9 @@ PATHS: dict[str, dict[str, Any]] = {
     "seq-batched": {},
     "seq-batched-2w": {"vec_env_kwargs": {"n_workers": 2, "start_method": "fork"}},
     "seq-batched-1w+main": {"vec_env_kwargs": {"n_workers": 1, "main_envs": 7, "start_method": "fork"}},
+    "seq-batched-1w+main-spin": {
+        "vec_env_kwargs": {"n_workers": 1, "main_envs": 8, "start_method": "fork", "spin_s": 0.01}
+    },
     "seq-dummy": {"vec_env_cls": DummyVecEnv},
 }
 
@@ -100,7 +104,7 @@ def main() -> None:
             extra = ""
             if path != "raw-env":
                 extra = f"  (env x{value / med['raw-env']:.2f}, b/this {med['seq-dummy'] / value:.2f}x)"
-            print(f"  {path:20s} {value:7.3f}{extra}", flush=True)
+            print(f"  {path:26s} {value:7.3f}{extra}", flush=True)
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     with open(args.out, "w") as f:
         command = f"OMP_NUM_THREADS=1 python benchmarks/rollout_breakdown.py --repeats {args.repeats}"

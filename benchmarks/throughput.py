@@ -8,7 +8,8 @@ same number of real env transitions (one real transition = one step of one env c
 (c) ``supersuit``    shared-policy PPO on ``concat_vec_envs_v1(pettingzoo_env_to_vec_env_v1(env))``
 
 and, on the MPE envs, (a') ``seq-batched-2w`` (the PettingZoo envs in 2 worker processes),
-(a'') ``seq-batched-1w+main`` (1 worker steps 9 copies while the main process steps 7), and
+(a'') ``seq-batched-1w+main`` (1 worker steps 9 copies while the main process steps 7),
+(a3) ``seq-batched-1w+main-spin`` (8 + 8 copies, both processes busy-polling their pipe), and
 ``sb3-floor``: T-PPO on a VecEnv with (a)'s spaces whose steps cost nothing, i.e. SB3's
 ``collect_rollouts`` plus the policy alone: the least rollout time of any VecEnv under
 unmodified SB3 PPO, so ``b / floor`` bounds what any VecEnv can gain over (b).
@@ -37,6 +38,7 @@ import multiprocessing as mp
 import platform
 import resource
 import statistics
+import sys
 import time
 import warnings
 from collections.abc import Callable
@@ -54,6 +56,8 @@ PATHS = ("seq-batched", "seq-dummy", "supersuit")
 MP_PATH = "seq-batched-2w"
 #: optional (a''): 1 worker process steps 9 of the 16 copies while the main process steps 7
 SPLIT_PATH = "seq-batched-1w+main"
+#: (a3) busy-polling pipes: 1 worker steps 8 copies, the main process 8, neither sleeps between messages
+SPIN_PATH = "seq-batched-1w+main-spin"
 #: SB3's own rollout cost on (a)'s spaces with an env that costs nothing: a floor for any T-PPO VecEnv
 FLOOR_PATH = "sb3-floor"
 
@@ -162,6 +166,9 @@ def build_vec_env(path: str, env_name: str, vmas_native: bool) -> tuple[Any, int
     if path == SPLIT_PATH:
         split = {"n_workers": 1, "main_envs": 7, "start_method": "fork"}
         return make_sequential_vec_env(env_fn, n_envs=n_envs, seed=0, vec_env_kwargs=split), n_agents
+    if path == SPIN_PATH:
+        spin = {"n_workers": 1, "main_envs": 8, "start_method": "fork", "spin_s": 0.01}
+        return make_sequential_vec_env(env_fn, n_envs=n_envs, seed=0, vec_env_kwargs=spin), n_agents
     if path == MP_PATH:
         workers = {"n_workers": 2, "start_method": "fork"}
         return make_sequential_vec_env(env_fn, n_envs=n_envs, seed=0, vec_env_kwargs=workers), n_agents
@@ -268,7 +275,7 @@ def main() -> None:
 
     paths = {
         e: PATHS
-        + (() if args.no_workers or not e.startswith("spread") else (MP_PATH, SPLIT_PATH))
+        + (() if args.no_workers or not e.startswith("spread") else (MP_PATH, SPLIT_PATH, SPIN_PATH))
         + (() if e == "vmas-balance" else (FLOOR_PATH,))
         for e in args.envs
     }
@@ -305,6 +312,9 @@ def main() -> None:
         if SPLIT_PATH in med:
             ratios[e]["a''/c total_wall"] = med[SPLIT_PATH]["total_wall"] / med["supersuit"]["total_wall"]
             ratios[e]["b/a'' rollout_wall"] = med["seq-dummy"]["rollout_wall"] / med[SPLIT_PATH]["rollout_wall"]
+        if SPIN_PATH in med:
+            ratios[e]["a3/c total_wall"] = med[SPIN_PATH]["total_wall"] / med["supersuit"]["total_wall"]
+            ratios[e]["b/a3 rollout_wall"] = med["seq-dummy"]["rollout_wall"] / med[SPIN_PATH]["rollout_wall"]
         if FLOOR_PATH in med:
             # the most any VecEnv could gain over (b) under unmodified SB3 PPO
             ratios[e]["b/floor rollout_wall"] = med["seq-dummy"]["rollout_wall"] / med[FLOOR_PATH]["rollout_wall"]
@@ -322,7 +332,7 @@ def main() -> None:
             print(f"{e:14s} {p:14s} {wall} | {cpu} | {m['peak_rss_mib']:5.0f} MiB {m['buffer_mib']:6.2f} MiB")
     print(
         f"\nRatios (a = seq-batched, b = seq-dummy, c = supersuit, a' = {MP_PATH}, a'' = {SPLIT_PATH}, "
-        f"floor = {FLOOR_PATH}; CPU of a'/a'' includes their workers)"
+        f"a3 = {SPIN_PATH}, floor = {FLOOR_PATH}; CPU of a'/a''/a3 includes their workers)"
     )
     for e in args.envs:
         print(f"{e:14s} " + "  ".join(f"{k} {v:.2f}x" for k, v in ratios[e].items()))
@@ -331,8 +341,7 @@ def main() -> None:
     with open(args.out, "w") as f:
         json.dump(
             {
-                "command": "OMP_NUM_THREADS=1 python benchmarks/throughput.py"
-                + (" --quick" if args.quick else f" --repeats {repeats}"),
+                "command": " ".join(["OMP_NUM_THREADS=1 python benchmarks/throughput.py", *sys.argv[1:]]),
                 "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "torch": th.__version__},
                 "config": {
                     e: dict(zip(["n_agents", "n_envs", "T", "iterations"], ENVS[e][1:], strict=True)) for e in args.envs

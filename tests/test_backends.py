@@ -1,10 +1,14 @@
 """The worker wire format of :mod:`seqmarl.sequential.backends`: packed results and joint actions."""
 
+import multiprocessing as mp
+import time
+
 import numpy as np
 import pytest
 
 from seqmarl.sequential.backends import (
     JointActions,
+    receive,
     StackedObservations,
     StepResult,
     pack_results,
@@ -67,3 +71,14 @@ def test_stacked_observations_is_a_read_only_mapping():
         stacked["a2"]
     with pytest.raises(TypeError):
         stacked["a0"] = np.zeros(2)  # type: ignore[index]
+
+
+@pytest.mark.parametrize("spin_s", [0.0, 0.05])
+def test_receive_returns_the_message_whether_it_polls_or_blocks(spin_s):
+    here, there = mp.Pipe()
+    there.send(("ok", 1))
+    assert receive(here, spin_s) == ("ok", 1)
+    started = time.perf_counter()
+    there.send(("ok", 2))
+    assert receive(here, 10.0) == ("ok", 2)  # a waiting message ends the polling at once
+    assert time.perf_counter() - started < 1.0

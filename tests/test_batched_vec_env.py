@@ -233,8 +233,13 @@ def test_errors():
 
 @pytest.mark.parametrize(
     "workers",
-    [{"n_workers": 2}, {"n_workers": 1, "main_envs": 1}, {"n_workers": 2, "main_envs": 2}],
-    ids=["2-workers", "1-worker+main", "2-workers+main"],
+    [
+        {"n_workers": 2},
+        {"n_workers": 1, "main_envs": 1},
+        {"n_workers": 2, "main_envs": 2},
+        {"n_workers": 1, "main_envs": 1, "spin_s": 0.005},
+    ],
+    ids=["2-workers", "1-worker+main", "2-workers+main", "1-worker+main-spinning"],
 )
 def test_subprocess_workers_give_the_same_trajectories(workers):
     toy = TOYS["departures"]
@@ -309,10 +314,14 @@ def test_workers_on_simple_spread_give_the_same_trajectories():
 
 
 def test_main_envs_needs_workers_and_leaves_the_workers_some():
-    with pytest.raises(ValueError, match="main_envs needs worker processes"):
+    with pytest.raises(ValueError, match="main_envs and spin_s need worker processes"):
         SequentialVecEnv([TOYS["departures"]] * 2, main_envs=1)
     with pytest.raises(ValueError, match=r"main_envs must be in \[0, 1\]"):
         SequentialVecEnv([TOYS["departures"]] * 2, n_workers=1, main_envs=2, start_method="fork")
+    with pytest.raises(ValueError, match="main_envs and spin_s need worker processes"):
+        SequentialVecEnv([TOYS["departures"]] * 2, spin_s=0.01)
+    with pytest.raises(ValueError, match="spin_s must be >= 0"):
+        SequentialVecEnv([TOYS["departures"]] * 2, n_workers=1, spin_s=-1.0, start_method="fork")
 
 
 def test_an_error_in_a_worker_reaches_the_main_process():

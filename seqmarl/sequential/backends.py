@@ -14,6 +14,7 @@ sub-step of a round reaches a backend, so intermediate sub-steps never cross a p
 from __future__ import annotations
 
 import multiprocessing as mp
+import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from multiprocessing.connection import Connection
 from typing import Any, NamedTuple
@@ -284,14 +285,28 @@ def _unpack_joints(message: Any) -> Sequence[dict[str, Any]]:
     return message
 
 
-def _worker(remote: Connection, parent_remote: Connection, payload: bytes) -> None:
+def receive(remote: Connection, spin_s: float) -> Any:
+    """``remote.recv()``, after busy-polling the pipe for up to ``spin_s`` seconds.
+
+    A process blocked in ``recv`` sleeps, and waking it (and its idle CPU) takes time; where
+    that costs more than the work between messages (measured 0.24-0.57 ms per hop on 2 KVM
+    vCPUs, for ~2-3 ms of env steps), polling keeps the answer's latency at the pipe's own.
+    """
+    if spin_s > 0.0:
+        deadline = time.perf_counter() + spin_s
+        while not remote.poll() and time.perf_counter() < deadline:
+            pass
+    return remote.recv()
+
+
+def _worker(remote: Connection, parent_remote: Connection, payload: bytes, spin_s: float = 0.0) -> None:
     parent_remote.close()
     batch: LocalEnvBatch | None = None
     try:
         batch = LocalEnvBatch(cloudpickle.loads(payload))
         remote.send(("ok", batch.spec))
         while True:
-            command, args = remote.recv()
+            command, args = receive(remote, spin_s)
             if command == "step":
                 indices, joints, with_state = args
                 remote.send(("ok", pack_results(batch.step(indices, _unpack_joints(joints), with_state))))
@@ -338,6 +353,9 @@ class SubprocEnvBatch(EnvBatch):
         available, else ``"spawn"`` (as SB3's ``SubprocVecEnv``). ``"fork"`` starts fastest.
     :param main_envs: how many envs (the first ones) this process steps itself; the others are
         split into contiguous chunks over the workers.
+    :param spin_s: seconds a process busy-polls its pipe before it blocks (workers between
+        commands, this process for the workers' answers); ``0`` blocks at once. Polling burns
+        CPU: only worth it with fewer busy processes than cores (e.g. 1 worker on 2 cores).
     """
 
     def __init__(
@@ -346,6 +364,7 @@ class SubprocEnvBatch(EnvBatch):
         n_workers: int,
         start_method: str | None = None,
         main_envs: int = 0,
+        spin_s: float = 0.0,
     ) -> None:
         if n_workers < 1:
             raise ValueError(f"n_workers must be at least 1, got {n_workers}.")
@@ -356,7 +375,10 @@ class SubprocEnvBatch(EnvBatch):
             raise ValueError(
                 f"main_envs must be in [0, {self.num_envs - 1}] (the workers need at least one env), got {main_envs}."
             )
+        if spin_s < 0:
+            raise ValueError(f"spin_s must be >= 0, got {spin_s}.")
         self.main_envs = main_envs
+        self.spin_s = spin_s
         n_workers = min(n_workers, self.num_envs - main_envs)
         if start_method is None:
             start_method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
@@ -372,7 +394,7 @@ class SubprocEnvBatch(EnvBatch):
         for chunk in chunks:
             remote, work_remote = ctx.Pipe()
             payload = cloudpickle.dumps([env_fns[i] for i in chunk])
-            process = ctx.Process(target=_worker, args=(work_remote, remote, payload), daemon=True)  # type: ignore[attr-defined]
+            process = ctx.Process(target=_worker, args=(work_remote, remote, payload, spin_s), daemon=True)  # type: ignore[attr-defined]
             process.start()
             work_remote.close()
             self.remotes.append(remote)
@@ -438,7 +460,7 @@ class SubprocEnvBatch(EnvBatch):
                     yield local[0], results
             while pending:
                 worker = pending.pop(0)
-                status, value = self.remotes[worker].recv()
+                status, value = receive(self.remotes[worker], self.spin_s)
                 if status == "error":
                     error = error or value
                 elif error is None:

@@ -74,7 +74,10 @@ class SequentialVecEnv(VecEnv):
     :param n_workers: ``0`` steps the envs in this process; ``k >= 1`` in ``k`` worker processes.
     :param start_method: ``multiprocessing`` start method of the workers (see :class:`SubprocEnvBatch`).
     :param main_envs: with workers, how many envs this process steps itself while the workers
-        step theirs (see :class:`SubprocEnvBatch`; on 2 cores: ``n_workers=1`` and ``main_envs`` a bit under half``).
+        step theirs (see :class:`SubprocEnvBatch`; on 2 cores: ``n_workers=1`` and ``main_envs`` a
+        bit under half).
+    :param spin_s: with workers, seconds each process busy-polls its pipe before blocking
+        (see :class:`SubprocEnvBatch`; ``0``: block at once).
     :param monitor_dir: where to write SB3 ``Monitor`` CSV files ``<rank>.monitor.csv`` (``None``: none).
     """
 
@@ -90,13 +93,14 @@ class SequentialVecEnv(VecEnv):
         start_method: str | None = None,
         monitor_dir: str | None = None,
         main_envs: int = 0,
+        spin_s: float = 0.0,
     ) -> None:
         if isinstance(env_fns, EnvBatch):
             self.batch: EnvBatch = env_fns
         elif n_workers > 0:
-            self.batch = SubprocEnvBatch(list(env_fns), n_workers, start_method, main_envs)
-        elif main_envs:
-            raise ValueError("main_envs needs worker processes (n_workers >= 1).")
+            self.batch = SubprocEnvBatch(list(env_fns), n_workers, start_method, main_envs, spin_s)
+        elif main_envs or spin_s:
+            raise ValueError("main_envs and spin_s need worker processes (n_workers >= 1).")
         else:
             self.batch = LocalEnvBatch(list(env_fns))
         spec = self.batch.spec
