@@ -8,10 +8,10 @@ import pytest
 
 from seqmarl.sequential.backends import (
     JointActions,
-    receive,
     StackedObservations,
     StepResult,
     pack_results,
+    receive,
     unpack_results,
 )
 
