@@ -122,18 +122,15 @@ class JointPolicy:
         :return: ``{agent: action}`` in each agent's own action space.
         """
         current = self.new_round(observations, infos, state, agents)
-        while not current.complete:
-            kwargs: dict[str, Any] = {"action_masks": current.action_mask()} if self._uses_masks else {}
-            action, _ = self.model.predict(current.observation(), deterministic=deterministic, **kwargs)
-            current.act(action)
+        self.play_rounds([current], deterministic)
         return current.joint_action
 
     def play_rounds(self, rounds: Sequence[Round], deterministic: bool = True) -> None:
         """Complete several rounds at once, querying the model once per sub-step for all of them.
 
-        Each round is walked exactly as :meth:`predict` walks one (its own :meth:`Round.observation`,
-        :meth:`Round.action_mask` and :meth:`Round.act`); only the model calls are shared: at every
-        sub-step, the acting agents of all unfinished rounds are one batch.
+        Each round is walked by its own :meth:`Round.observation`, :meth:`Round.action_mask` and
+        :meth:`Round.act`; only the model calls are shared: at every sub-step, the acting agents of
+        all unfinished rounds are one batch (:meth:`predict` is one round of it).
 
         :param rounds: rounds from :meth:`new_round` (e.g. of several env copies); completed in place.
         :param deterministic: greedy actions (``True``) or samples of the policy.

@@ -221,3 +221,17 @@ def test_agent_input_merges_observation_and_info_masks():
     _, mask = enc.agent_input("a", observation)
     np.testing.assert_array_equal(mask, [1, 1, 0, 0])
     np.testing.assert_array_equal(enc.component_offsets, [0, 4])
+
+
+def test_plain_copy_dims_are_the_agents_whose_own_observation_is_a_float32_copy():
+    obs_spaces = {
+        "a": spaces.Box(-1, 1, (3,), dtype=np.float32),
+        "b": spaces.Box(0, 5, (2,), dtype=np.int64),
+        "c": spaces.Dict({"observation": spaces.Box(0, 1, (2,)), "action_mask": spaces.MultiBinary(2)}),
+    }
+    enc = SequentialEncoder(AGENTS, obs_spaces, {a: spaces.Discrete(2) for a in AGENTS})
+    assert enc.plain_copy_dims == {"a": 3}
+    obs = np.array([0.25, -0.5, 1.0], dtype=np.float32)
+    own, mask = enc.own_observation("a", obs)
+    np.testing.assert_array_equal(own[:3], obs)
+    assert not own[3:].any() and mask is None

@@ -15,7 +15,6 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.utils import seeding
 from stable_baselines3.common.monitor import Monitor, ResultsWriter
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
@@ -140,13 +139,9 @@ class SequentialVecEnv(VecEnv):
         )
         state_dim = enc.layout["state"].stop - enc.layout["state"].start if enc.includes_state else 0
         self._state = np.zeros((n_envs, state_dim), dtype=np.float32)
-        # Agents whose observation is a float32 Box: ``encoder.own_observation`` reduces to a float32
-        # copy, done here straight into the batch array (the profile's largest per-copy cost).
-        self._plain_box = {
-            a: int(np.prod(space.shape))
-            for a, space in spec.observation_spaces.items()
-            if isinstance(space, spaces.Box) and space.dtype == np.float32
-        }
+        # Agents whose ``encoder.own_observation`` is a float32 copy: done here straight into the
+        # batch array (the profile's largest per-copy cost).
+        self._plain_box = enc.plain_copy_dims
         # With every agent such a Box of one size, a whole round's observations are one copy.
         dims = set(self._plain_box.values())
         self._uniform_dim = dims.pop() if len(self._plain_box) == enc.n_agents and len(dims) == 1 else None

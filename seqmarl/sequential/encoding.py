@@ -194,6 +194,16 @@ class SequentialEncoder:
             highs.append(high)
         self.own_obs_dims = {a: low.size for a, low in zip(self.agents, lows, strict=True)}
         self.own_obs_dim = max(self.own_obs_dims.values())
+        #: agents whose observation is a float32 Box (no mask inside): for them
+        #: :meth:`own_observation` is a float32 copy into the first ``dim`` entries, which batched
+        #: callers may do straight into their arrays.
+        self.plain_copy_dims: dict[str, int] = {
+            a: self.own_obs_dims[a]
+            for a in self.agents
+            if isinstance(self._own_spaces[a], spaces.Box)
+            and not self._obs_has_mask[a]
+            and self._own_spaces[a].dtype == np.float32
+        }
         # Padded positions hold 0 for the agents that lack them, so 0 lies inside the bounds.
         low_pad = np.full(self.own_obs_dim, np.inf)
         high_pad = np.full(self.own_obs_dim, -np.inf)
