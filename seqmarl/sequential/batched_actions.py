@@ -108,14 +108,6 @@ class BatchedActionMap:
     def _map_discrete(self, acting: np.ndarray, actions: Any, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         array = np.asarray(actions)
         batch = acting.shape[0]
-        if self.n_components == 1 and array.shape == (batch,) and array.dtype == np.int64:
-            # What SB3 passes for a Discrete action space: one int64 choice per row.
-            rows = np.arange(batch)
-            if batch and int(array.min()) >= 0 and int(array.max()) < int(self._common[0]) and masks[rows, array].all():
-                executed = (array + self._start[acting, 0])[:, None]
-                encodings = np.zeros((batch, self.encoder.action_encoding_dim), dtype=np.float32)
-                encodings[rows, array] = 1.0
-                return executed, encodings
         choices = array.reshape(batch, -1) if array.size == batch * self.n_components else None
         ok = choices is not None
         if ok and not np.issubdtype(array.dtype, np.integer):
