@@ -31,8 +31,23 @@ def worker(study_name, n_trials, cwd, n_timesteps=512, heartbeat=1):
     return subprocess.Popen(args, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+_storage = None
+
+
+def storage():
+    """One storage (one connection pool) for all of the test's reads.
+
+    A storage built from the URL per read opens a pool per read; the polling loop below would
+    exhaust the server's ``max_connections``.
+    """
+    global _storage
+    if _storage is None:
+        _storage = optuna.storages.RDBStorage(URL)
+    return _storage
+
+
 def trials(study_name):
-    return optuna.load_study(study_name=study_name, storage=URL).get_trials(deepcopy=False)
+    return optuna.load_study(study_name=study_name, storage=storage()).get_trials(deepcopy=False)
 
 
 def test_two_workers_at_once_share_one_study(tmp_path):
@@ -82,4 +97,4 @@ def test_a_killed_worker_leaves_the_study_intact_and_resumable(tmp_path):
 
 
 def _exists(name):
-    return name in {s.study_name for s in optuna.get_all_study_summaries(storage=URL)}
+    return name in {s.study_name for s in optuna.get_all_study_summaries(storage=storage())}
