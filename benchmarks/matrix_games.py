@@ -32,7 +32,7 @@ from seqmarl import make_sequential_vec_env
 from seqmarl.envs import make
 from seqmarl.zoo import load_config
 from seqmarl.zoo.callbacks import MatrixScoreCallback
-from seqmarl.zoo.hyperparams import inject_encoder, load_entry
+from seqmarl.zoo.hyperparams import inject_layout, load_entry
 
 
 def _entry_key(algo: str, game: str, config_dir: str | None) -> str:
@@ -68,12 +68,12 @@ def run_one(
     )
     real_steps = steps if steps is not None else config.n_timesteps // n_agents
     vec_env = make_sequential_vec_env(
-        lambda: make(game, **config.env_kwargs), n_envs=config.n_envs, seed=seed, wrapper_kwargs=config.wrapper_kwargs
+        lambda: make(game, **config.env_kwargs), n_envs=config.n_envs, seed=seed, options=config.options
     )
-    model_kwargs = inject_encoder(config.model_kwargs, vec_env.get_attr("encoder")[0])
+    model_kwargs = inject_layout(config.model_kwargs, vec_env.get_attr("encoder")[0])
     model = config.algo_class(env=vec_env, seed=seed, device="cpu", **model_kwargs)
     scorer = MatrixScoreCallback(
-        make(game, **config.env_kwargs), eval_freq=eval_freq, wrapper_kwargs=config.wrapper_kwargs
+        make(game, **config.env_kwargs), eval_freq=eval_freq, options=config.options
     )
     wall, cpu = time.perf_counter(), time.process_time()
     model.learn(real_steps * n_agents, callback=[scorer, *config.callbacks])

@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 import torch as th
 from stable_baselines3 import PPO
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor
 
 from seqmarl import make_sequential_vec_env, transformed_gamma
 
@@ -159,7 +159,7 @@ def build_vec_env(path: str, env_name: str, vmas_native: bool) -> tuple[Any, int
 
         vec = SequentialVecEnv(VmasEnvBatch("balance", n_envs, max_steps=100, seed=0))
         vec.seed(0)
-        return vec, n_agents
+        return VecMonitor(vec), n_agents
     env_fn = factory_builder()
     if path == FLOOR_PATH:
         return NullVecEnv(make_sequential_vec_env(env_fn, n_envs=n_envs, seed=0)), n_agents

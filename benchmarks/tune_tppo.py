@@ -55,9 +55,9 @@ def sample_settings(trial: optuna.Trial) -> dict[str, Any]:
 def train_and_score(settings: dict[str, Any], seed: int, real_steps: int, game_id: str) -> dict[str, Any]:
     game = make(game_id)
     n_agents = len(game.possible_agents)
-    wrapper_kwargs = {"order": settings["order"]}
+    options = {"order": settings["order"]}
     vec_env = make_sequential_vec_env(
-        lambda: make(game_id), n_envs=settings["n_envs"], seed=seed, wrapper_kwargs=wrapper_kwargs
+        lambda: make(game_id), n_envs=settings["n_envs"], seed=seed, options=options
     )
     width = settings["net_width"]
     model = PPO(
@@ -76,7 +76,7 @@ def train_and_score(settings: dict[str, Any], seed: int, real_steps: int, game_i
         seed=seed,
         device="cpu",
     )
-    scorer = MatrixScoreCallback(game, eval_freq=500, wrapper_kwargs=wrapper_kwargs)
+    scorer = MatrixScoreCallback(game, eval_freq=500, options=options)
     callbacks = [scorer]
     if settings["ent_start"] > 0:
         callbacks.append(EntropyScheduleCallback(settings["ent_start"], 0.0, settings["ent_end_fraction"]))

@@ -6,11 +6,13 @@ algorithms (PPO, A2C, DQN, QR-DQN, MaskablePPO...) keep their single-agent guara
 """
 
 from seqmarl.distill import DecentralizedPolicy, DistillInfo, distill, evaluate_decentralized
-from seqmarl.joint import JointPolicy, evaluate_joint
+from seqmarl.evaluation import evaluate_joint
+from seqmarl.joint import JointPolicy
 from seqmarl.sequential import (
     EpisodeOverError,
     SequentialEncoder,
     SequentialEnv,
+    SequentialOptions,
     SequentialVecEnv,
     make_sequential_vec_env,
     transformed_gamma,
@@ -27,6 +29,7 @@ __all__ = [
     "JointPolicy",
     "SequentialEncoder",
     "SequentialEnv",
+    "SequentialOptions",
     "SequentialVecEnv",
     "__version__",
     "distill",

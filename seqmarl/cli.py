@@ -23,7 +23,8 @@ from typing import Any, cast
 import yaml
 
 from seqmarl.envs import MatrixGame, registered_ids
-from seqmarl.zoo.experiment import RunFolder, UsageError, make_env, run_training, wrapper_kwargs_of
+from seqmarl.joint import JointPolicy, read_policy_entry
+from seqmarl.zoo.experiment import RunFolder, UsageError, make_env, options_of, run_training, write_text
 from seqmarl.zoo.hyperparams import ALGOS
 
 
@@ -54,8 +55,8 @@ def train(args: argparse.Namespace) -> None:
         return
     make_env(args.env, env_kwargs)  # a bad env id fails before a run folder is created
     run = RunFolder.create(args.log_folder, args.algo, args.env)
-    (run.path / "args.yml").write_text(yaml.safe_dump(vars(args) | {"func": "train"}, sort_keys=True))
-    (run.path / "command.txt").write_text(" ".join(["seqmarl", *sys.argv[1:]]) + "\n")
+    write_text(run.path / "args.yml", yaml.safe_dump(vars(args) | {"func": "train"}, sort_keys=True))
+    write_text(run.path / "command.txt", " ".join(["seqmarl", *sys.argv[1:]]) + "\n")
     try:
         result = run_training(
             args.algo,
@@ -115,35 +116,41 @@ def optimize(args: argparse.Namespace, env_kwargs: dict[str, Any], overrides: di
     run_search(settings)
 
 
-def _load_run(args: argparse.Namespace) -> tuple[RunFolder, Any, dict[str, Any], dict[str, Any]]:
-    """The run folder, its model (final or best), its env kwargs and ``SequentialEnv`` options."""
+def _load_run(args: argparse.Namespace) -> tuple[RunFolder, JointPolicy, dict[str, Any]]:
+    """The run folder, its joint policy (final or best model, with its options) and its env kwargs."""
     run = RunFolder.find(args.log_folder, args.algo, args.env, args.exp_id)
     path = run.best_model_path if args.load_best else run.model_path
     if not path.is_file():
         hint = " (train with --eval-freq > 0 for a best model)" if args.load_best else " (the run did not finish)"
         raise UsageError(f"No model at {path}{hint}.")
     config = run.read_config()
-    model = ALGOS[args.algo].load(path, device=args.device)
     env_kwargs = {**(config.get("env_kwargs") or {}), **parse_key_values(args.env_kwargs, "--env-kwargs")}
-    return run, model, env_kwargs, wrapper_kwargs_of(config)
+    try:
+        if read_policy_entry(path) is not None:
+            policy = JointPolicy.load(path, env=make_env(args.env, env_kwargs), device=args.device)
+        else:  # a plain SB3 zip (a checkpoint, or a run of an older seqmarl): options from config.yml
+            model = ALGOS[args.algo].load(path, device=args.device)
+            policy = JointPolicy(model, make_env(args.env, env_kwargs), options_of(config))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from exc
+    return run, policy, env_kwargs
 
 
 def enjoy(args: argparse.Namespace) -> None:
-    from seqmarl.joint import evaluate_joint
-    from seqmarl.zoo.callbacks import EpisodeResults, matrix_score
+    from seqmarl.evaluation import ExactlyScorable, evaluate_joint, exact_score
+    from seqmarl.zoo.callbacks import EpisodeResults
 
-    run, model, env_kwargs, wrapper_kwargs = _load_run(args)
+    run, policy, env_kwargs = _load_run(args)
     env = make_env(args.env, env_kwargs)
     returns, lengths = cast(
         EpisodeResults,
         evaluate_joint(
-            model,
+            policy,
             env,
             n_eval_episodes=args.n_episodes,
             deterministic=not args.stochastic,
             seed=args.seed,
             return_episode_rewards=True,
-            **wrapper_kwargs,
         ),
     )
     summary: dict[str, Any] = {
@@ -155,32 +162,31 @@ def enjoy(args: argparse.Namespace) -> None:
         "team_return_max": float(max(returns)),
         "episode_length_mean": float(sum(lengths) / len(lengths)),
     }
-    if isinstance(env, MatrixGame):
-        summary["matrix_score"] = matrix_score(model, env, wrapper_kwargs)
-        summary["matrix_optimum"] = float(env.optimal_task_values().sum())
+    if isinstance(env, ExactlyScorable):
+        summary["matrix_score"] = exact_score(policy, env)
+        summary["matrix_optimum"] = float(env.exact_optimum())
     env.close()
     _print(summary)
 
 
 def distill_command(args: argparse.Namespace) -> None:
     from seqmarl.distill import distill, evaluate_decentralized
-    from seqmarl.joint import evaluate_joint
+    from seqmarl.evaluation import evaluate_joint
 
-    run, model, env_kwargs, wrapper_kwargs = _load_run(args)
+    run, joint, env_kwargs = _load_run(args)
     policy = distill(
-        model,
+        joint,
         lambda: make_env(args.env, env_kwargs),
         n_samples=args.n_samples,
         dagger_iterations=args.dagger,
         seed=args.seed,
         progress_bar=args.progress,
         device=args.device,
-        wrapper_kwargs=wrapper_kwargs,
     )
     out = run.path / "decentralized.pt"
     policy.save(out)
     joint_mean, _ = evaluate_joint(
-        model, make_env(args.env, env_kwargs), n_eval_episodes=args.eval_episodes, seed=args.seed, **wrapper_kwargs
+        joint, make_env(args.env, env_kwargs), n_eval_episodes=args.eval_episodes, seed=args.seed
     )
     mean, std = evaluate_decentralized(
         policy, make_env(args.env, env_kwargs), n_eval_episodes=args.eval_episodes, seed=args.seed
@@ -196,13 +202,13 @@ def distill_command(args: argparse.Namespace) -> None:
         "decentralized_return_std": std,
         "eval_episodes": args.eval_episodes,
     }
-    (run.path / "distill.json").write_text(json.dumps(summary, indent=2))
+    write_text(run.path / "distill.json", json.dumps(summary, indent=2))
     _print(summary)
 
 
 def plot(args: argparse.Namespace) -> None:
     try:
-        from seqmarl import plots
+        from seqmarl.zoo import heatmaps, plots
     except ImportError as exc:
         raise UsageError(f'seqmarl plot needs matplotlib: pip install "seqmarl[plots]" ({exc})') from exc
     out = Path(args.output) if args.output else Path(args.log_folder) / "learning_curves.png"
@@ -222,11 +228,11 @@ def plot(args: argparse.Namespace) -> None:
                 device="cpu",
                 env_kwargs=[],
             )
-            run, model, env_kwargs, wrapper_kwargs = _load_run(ns)
+            run, policy, env_kwargs = _load_run(ns)
             game = make_env(ns.env, env_kwargs)
-            if not isinstance(game, MatrixGame):
+            if not isinstance(game, MatrixGame):  # the heatmaps draw a payoff matrix
                 raise UsageError(f"--matrix draws matrix games; {ns.env!r} is not one.")
-            written.append(plots.plot_matrix_game_policy(model, game, run.path / "joint_policy.png", **wrapper_kwargs))
+            written.append(heatmaps.plot_matrix_game_policy(policy, game, run.path / "joint_policy.png"))
     except ImportError as exc:
         raise UsageError(f'seqmarl plot needs matplotlib: pip install "seqmarl[plots]" ({exc})') from exc
     except ValueError as exc:

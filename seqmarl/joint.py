@@ -1,10 +1,19 @@
-"""Acting and evaluating a sequentially trained model in the original PettingZoo env."""
+"""``JointPolicy``: a sequentially trained model acting in the original PettingZoo env.
+
+The joint policy drives the same round engine as training (:class:`~seqmarl.sequential.round.RoundBatch`,
+the same encoder and options), so every agent sees at execution exactly what it saw in
+training. :meth:`JointPolicy.save` writes one zip that is the SB3 model plus the options and
+a description of the encoder; :meth:`JointPolicy.load` restores both.
+"""
 
 from __future__ import annotations
 
 import inspect
 import itertools
-from collections.abc import Callable, Mapping, Sequence
+import json
+import zipfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -12,15 +21,18 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from seqmarl.sequential.env import SequentialEnv, as_parallel_env
-from seqmarl.sequential.round import (
-    Round,
-    checked_team_reward,
-    draw_order,
-    live_agents,
-    resolve_order,
-    resolve_team_reward,
-)
+from seqmarl.files import atomic_path
+from seqmarl.sequential.encoding import SequentialEncoder
+from seqmarl.sequential.options import SequentialOptions, TeamRewardFn
+from seqmarl.sequential.parallel import as_parallel_env
+from seqmarl.sequential.round import RoundBatch, live_agents
+from seqmarl.sequential.serialization import import_object, import_path
+from seqmarl.sequential.vec_env import sequential_parts
+
+#: the zip entry that makes an SB3 model file a saved JointPolicy
+POLICY_ENTRY = "seqmarl.json"
+_FORMAT = "seqmarl.JointPolicy"
+_VERSION = 1
 
 
 def _same_space(a: spaces.Space, b: spaces.Space) -> bool:
@@ -33,50 +45,64 @@ def _same_space(a: spaces.Space, b: spaces.Space) -> bool:
 
 
 class JointPolicy:
-    """The joint policy of a model trained on a :class:`~seqmarl.SequentialEnv`.
+    """The joint policy of a model trained under the sequential transformation.
 
     Given the PettingZoo observation dict of one real step, the agents choose their actions one
     after another, exactly as in training (same encoder, same acting order, same masks).
 
     .. code-block:: python
 
-        policy = JointPolicy(model, SequentialEnv(par_env))
-        observations, infos = par_env.reset(seed=0)
-        actions = policy.predict(observations, infos=infos)  # {agent: action}
+        policy = JointPolicy(model, env)             # env: the SequentialEnv / vec env it trained on
+        policy.save("policy.zip")
+        policy = JointPolicy.load("policy.zip")       # order and encoding restored
+        actions = policy.predict(observations, infos=infos)  # {agent: action} in the raw env
 
-    :param model: an SB3 / sb3-contrib model trained on a ``SequentialEnv``.
-    :param env: the ``SequentialEnv`` it was trained on (or one built the same way), or the
-        PettingZoo env, then wrapped with ``wrapper_kwargs``.
+    :param model: an SB3 / sb3-contrib model trained on a sequential env.
+    :param env: the ``SequentialEnv`` / ``SequentialVecEnv`` it was trained on (its options and
+        encoder are used), or the PettingZoo env (then wrapped with ``options``).
+    :param options: the :class:`~seqmarl.SequentialOptions` the model was trained with, when
+        ``env`` is a PettingZoo env (or give them as keywords: ``order="random"``...).
     :param seed: seed of the generator that draws ``order="random"`` permutations.
-    :param wrapper_kwargs: ``SequentialEnv`` options when ``env`` is a PettingZoo env.
+    :param encoder: the encoder itself, instead of an ``env`` (what :meth:`load` uses).
     """
 
-    def __init__(self, model: BaseAlgorithm, env: Any, seed: int | None = None, **wrapper_kwargs: Any) -> None:
-        if isinstance(env, SequentialEnv):
-            if wrapper_kwargs:
-                raise ValueError(
-                    f"Options {sorted(wrapper_kwargs)} were given with an already built SequentialEnv: "
-                    "pass them to SequentialEnv instead."
-                )
-            sequential = env
-        else:
-            sequential = SequentialEnv(env, **wrapper_kwargs)
+    def __init__(
+        self,
+        model: BaseAlgorithm,
+        env: Any = None,
+        options: SequentialOptions | Mapping[str, Any] | None = None,
+        *,
+        seed: int | None = None,
+        encoder: SequentialEncoder | None = None,
+        **option_keywords: Any,
+    ) -> None:
         if not isinstance(model, BaseAlgorithm):
             raise TypeError(f"model must be a Stable-Baselines3 algorithm, got {type(model).__name__}.")
-        self.encoder = sequential.encoder
-        self.order = sequential.order
-        self.team_reward = sequential.team_reward
-        self._order_fn = resolve_order(sequential.order)
-        self._team_reward_fn = resolve_team_reward(sequential.team_reward)
-        if not _same_space(model.observation_space, self.encoder.observation_space) or not _same_space(
-            model.action_space, self.encoder.action_space
+        parts = sequential_parts(env) if env is not None else None
+        if parts is not None:
+            if options is not None or option_keywords or encoder is not None:
+                raise ValueError(
+                    "Options were given with an already built SequentialEnv (or vec env), which has its own: "
+                    "pass them to SequentialEnv / SequentialVecEnv instead."
+                )
+            encoder, resolved = parts
+        else:
+            resolved = SequentialOptions.build(options, **option_keywords)
+            if encoder is None:
+                if env is None:
+                    raise TypeError("JointPolicy needs the env the model was trained on (or its encoder).")
+                encoder = SequentialEncoder.from_parallel_env(as_parallel_env(env), resolved)
+        if not _same_space(model.observation_space, encoder.observation_space) or not _same_space(
+            model.action_space, encoder.action_space
         ):
             raise ValueError(
                 f"The model's spaces (observation {model.observation_space}, action {model.action_space}) "
-                f"do not match this SequentialEnv's (observation {self.encoder.observation_space}, action "
-                f"{self.encoder.action_space}). Use the env and wrapper options the model was trained with."
+                f"do not match this SequentialEnv's (observation {encoder.observation_space}, action "
+                f"{encoder.action_space}). Use the env and options the model was trained with."
             )
         self.model = model
+        self.encoder = encoder
+        self.options = resolved
         self._uses_masks = "action_masks" in inspect.signature(model.predict).parameters
         self._rng = np.random.default_rng(seed)
 
@@ -85,24 +111,60 @@ class JointPolicy:
         return self.encoder.agents
 
     @property
-    def team_reward_fn(self) -> Any:
-        """The team-reward aggregation of a step's reward dict (``SequentialEnv``'s ``team_reward``)."""
-        return self._team_reward_fn
+    def team_reward_fn(self) -> TeamRewardFn:
+        """The team-reward aggregation of a step's reward dict (the ``team_reward`` option)."""
+        return self.options.team_reward_fn
 
-    def new_round(
+    # ------------------------------------------------------------------ rounds
+    def new_rounds(
         self,
-        observations: Mapping[str, Any],
-        infos: Mapping[str, Any] | None = None,
-        state: Any = None,
-        agents: Sequence[str] | None = None,
-        order: Sequence[str] | None = None,
-    ) -> Round:
-        """Start a round for the given raw observations (the live agents, in acting order)."""
-        if self.encoder.includes_state and state is None:
+        observations: Sequence[Mapping[str, Any]],
+        infos: Sequence[Mapping[str, Any] | None] | None = None,
+        states: Sequence[Any] | None = None,
+        agents: Sequence[Sequence[str] | None] | None = None,
+        orders: Sequence[Sequence[str]] | None = None,
+    ) -> RoundBatch:
+        """Begin one round per observation dict (e.g. one per env copy), nobody acted yet.
+
+        :param observations: one PettingZoo observation dict per round.
+        :param infos: one info dict per round (action masks in infos are honoured).
+        :param states: one ``state()`` per round, needed when the model observes it.
+        :param agents: each round's live agents (default: the keys of its observations).
+        :param orders: each round's acting order (default: drawn by the ``order`` option, in the
+            given order of rounds, from this policy's generator).
+        """
+        n = len(observations)
+        for name, values in (("infos", infos), ("states", states), ("agents", agents), ("orders", orders)):
+            if values is not None and len(values) != n:
+                raise ValueError(f"{name} has {len(values)} entries for {n} observation dicts.")
+        if self.encoder.includes_state and states is None:
             raise ValueError("This policy observes the global state: pass state=env.state().")
-        live = live_agents(self.encoder.agents, list(observations) if agents is None else agents)
-        acting_order = draw_order(self._order_fn, live, self._rng) if order is None else list(order)
-        return Round(self.encoder, acting_order, observations, infos, state)
+        if orders is None:
+            given = [None] * n if agents is None else list(agents)
+            lives = [
+                live_agents(self.encoder.agents, list(obs) if names is None else names)
+                for obs, names in zip(observations, given, strict=True)
+            ]
+            orders = [self.options.draw_order(live, self._rng) for live in lives]
+        rounds = RoundBatch(self.encoder, n)
+        rounds.begin(range(n), [list(order) for order in orders], observations, list(infos or [None] * n), states)
+        return rounds
+
+    def play_rounds(self, rounds: RoundBatch, deterministic: bool = True) -> None:
+        """Complete the rounds, querying the model once per sub-step for all unfinished ones.
+
+        :param rounds: rounds from :meth:`new_rounds`; completed in place.
+        :param deterministic: greedy actions (``True``) or samples of the policy.
+        """
+        while True:
+            pending = rounds.pending()
+            if not pending.size:
+                return
+            kwargs: dict[str, Any] = {}
+            if self._uses_masks:
+                kwargs["action_masks"] = rounds.action_masks(pending)
+            actions, _ = self.model.predict(rounds.observe(pending), deterministic=deterministic, **kwargs)
+            rounds.act(actions, pending)
 
     def predict(
         self,
@@ -121,35 +183,8 @@ class JointPolicy:
         :param agents: the live agents (default: the keys of ``observations``).
         :return: ``{agent: action}`` in each agent's own action space.
         """
-        current = self.new_round(observations, infos, state, agents)
-        self.play_rounds([current], deterministic)
-        return current.joint_action
-
-    def play_rounds(self, rounds: Sequence[Round], deterministic: bool = True) -> None:
-        """Complete several rounds at once, querying the model once per sub-step for all of them.
-
-        Each round is walked by its own :meth:`Round.observation`, :meth:`Round.action_mask` and
-        :meth:`Round.act`; only the model calls are shared: at every sub-step, the acting agents of
-        all unfinished rounds are one batch (:meth:`predict` is one round of it).
-
-        :param rounds: rounds from :meth:`new_round` (e.g. of several env copies); completed in place.
-        :param deterministic: greedy actions (``True``) or samples of the policy.
-        """
-        while True:
-            pending = [current for current in rounds if not current.complete]
-            if not pending:
-                return
-            observations = [current.observation() for current in pending]
-            if isinstance(observations[0], Mapping):
-                batch: Any = {key: np.stack([o[key] for o in observations]) for key in observations[0]}
-            else:
-                batch = np.stack(observations)
-            kwargs: dict[str, Any] = {}
-            if self._uses_masks:
-                kwargs["action_masks"] = np.stack([current.action_mask() for current in pending])
-            actions, _ = self.model.predict(batch, deterministic=deterministic, **kwargs)
-            for current, action in zip(pending, actions, strict=True):
-                current.act(action)
+        states = None if state is None and not self.encoder.includes_state else [state]
+        return self.predict_batch([observations], deterministic, [infos], states, [agents])[0]
 
     def predict_batch(
         self,
@@ -163,50 +198,36 @@ class JointPolicy:
 
         Rounds are drawn in the given order (so ``order="random"`` permutations come from the
         generator as ``len(observations)`` calls of :meth:`predict` would draw them) and played
-        with :meth:`play_rounds`: one model query per sub-step for all of them. Greedy actions
-        are those of :meth:`predict`, row by row.
+        with :meth:`play_rounds`: one model query per sub-step for all of them.
 
-        :param observations: one PettingZoo observation dict per real step.
-        :param deterministic: greedy actions (``True``) or samples of the policy.
-        :param infos: one info dict per real step (or ``None``).
-        :param states: one ``state()`` per real step, when the model observes it.
-        :param agents: the live agents of each real step (default: the keys of its observations).
         :return: one ``{agent: action}`` per real step.
         """
-        n = len(observations)
-        for name, values in (("infos", infos), ("states", states), ("agents", agents)):
-            if values is not None and len(values) != n:
-                raise ValueError(f"{name} has {len(values)} entries for {n} observation dicts.")
-        rounds = [
-            self.new_round(
-                observations[i],
-                None if infos is None else infos[i],
-                None if states is None else states[i],
-                None if agents is None else agents[i],
-            )
-            for i in range(n)
-        ]
+        if states is not None and self.encoder.includes_state and any(s is None for s in states):
+            raise ValueError("This policy observes the global state: pass state=env.state().")
+        rounds = self.new_rounds(observations, infos, states, agents)
         self.play_rounds(rounds, deterministic)
-        return [current.joint_action for current in rounds]
+        return rounds.joint_actions()
 
-    def action_probabilities(self, current: Round) -> np.ndarray:
-        """The policy's distribution over the common (discrete) action space at a sub-step.
+    # ------------------------------------------------------------------ exact distributions
+    def action_probabilities(self, rounds: RoundBatch) -> np.ndarray:
+        """The policy's distribution over the common (discrete) action space at a round's sub-step.
 
-        Value-based models (DQN, QR-DQN) are greedy: their distribution is one-hot.
+        :param rounds: one round, not complete. Value-based models (DQN, QR-DQN) are greedy:
+            their distribution is one-hot.
         """
         if not isinstance(self.encoder.action_space, spaces.Discrete):
             raise TypeError("action_probabilities() needs a Discrete common action space.")
         policy = self.model.policy
-        observation = current.observation()
+        observation = rounds.observe()
         if hasattr(policy, "get_distribution"):
             obs_tensor, _ = policy.obs_to_tensor(observation)
-            kwargs = {"action_masks": current.action_mask()} if self._uses_masks else {}
+            kwargs = {"action_masks": rounds.action_masks()} if self._uses_masks else {}
             with th.no_grad():
                 dist = policy.get_distribution(obs_tensor, **kwargs)  # type: ignore[operator]
             return dist.distribution.probs.cpu().numpy().reshape(-1)
         action, _ = self.model.predict(observation, deterministic=True)
         probs = np.zeros(self.encoder.action_space.n)
-        probs[int(action)] = 1.0
+        probs[int(np.asarray(action).reshape(-1)[0])] = 1.0
         return probs
 
     def joint_action_probabilities(
@@ -223,14 +244,14 @@ class JointPolicy:
         live = live_agents(self.encoder.agents, list(observations))
         if live != list(self.encoder.agents):
             raise ValueError("joint_action_probabilities() needs every possible agent to be live.")
-        space_sizes = [self.encoder.agent_action_spaces[a] for a in live]
-        if not all(isinstance(s, spaces.Discrete) for s in space_sizes):
+        agent_spaces = [self.encoder.actions.agent_spaces[a] for a in live]
+        if not all(isinstance(s, spaces.Discrete) for s in agent_spaces):
             raise TypeError("joint_action_probabilities() needs Discrete agents.")
-        shape = tuple(int(s.n) for s in space_sizes)  # type: ignore[attr-defined]
+        shape = tuple(int(s.n) for s in agent_spaces)  # type: ignore[attr-defined]
         orders = (
             [list(p) for p in itertools.permutations(live)]
-            if self.order == "random"
-            else [draw_order(self._order_fn, live, self._rng)]
+            if self.options.order == "random"
+            else [self.options.draw_order(live, self._rng)]
         )
         total = np.zeros(shape)
         for order in orders:
@@ -247,99 +268,118 @@ class JointPolicy:
         prob: float,
         shape: tuple[int, ...],
     ) -> np.ndarray:
-        current = self.new_round(observations, infos, state, order=order)
+        rounds = self.new_rounds([observations], [infos], None if state is None else [state], orders=[order])
         for choice in prefix:
-            current.act(choice)
+            rounds.act(np.array([choice]))
         result = np.zeros(shape)
-        if current.complete:
-            index = tuple(
-                int(current.joint_action[a]) - int(self.encoder.agent_action_spaces[a].start)  # type: ignore[attr-defined]
-                for a in self.encoder.agents
-            )
+        if rounds.complete[0]:
+            joint = rounds.joint_actions()[0]
+            spaces_ = self.encoder.actions.agent_spaces
+            index = tuple(int(joint[a]) - int(spaces_[a].start) for a in self.encoder.agents)  # type: ignore[attr-defined]
             result[index] = prob
             return result
-        for choice, p in enumerate(self.action_probabilities(current)):
+        for choice, p in enumerate(self.action_probabilities(rounds)):
             if p > 0.0:
                 result += self._enumerate(observations, infos, state, order, [*prefix, choice], prob * p, shape)
         return result
 
+    # ------------------------------------------------------------------ persistence
+    def save(self, path: str | Path) -> Path:
+        """Save the model with the options and the encoder's description, in one zip.
 
-def play_episodes(
-    par_env: Any,
-    possible_agents: Sequence[str],
-    act: Callable[[Mapping[str, Any], Mapping[str, Any], list[str]], dict[str, Any]],
-    team_reward_fn: Callable[[Mapping[str, float]], float],
-    n_episodes: int,
-    seed: int | None = None,
-) -> tuple[list[float], list[int]]:
-    """Play episodes in a PettingZoo env; the one evaluation loop of joint and decentralized policies.
+        The file is the SB3 model's zip (``PPO.load`` still reads it) plus an entry
+        ``seqmarl.json``; it is written atomically (never a partial file).
 
-    :param par_env: the PettingZoo parallel env.
-    :param possible_agents: the policy's agents (live agents are taken in this order).
-    :param act: ``act(observations, infos, live_agents) -> actions`` for one real step.
-    :param team_reward_fn: aggregates a step's reward dict (see ``SequentialEnv``'s ``team_reward``).
-    :param n_episodes: number of episodes; episode ``i`` is reset with ``seed + i``.
-    :param seed: base seed (``None``: unseeded).
-    :return: per-episode team returns and lengths in real steps.
+        :param path: the file (``.zip`` is added when it has no suffix, as SB3 does).
+        :return: the path written.
+        :raises ValueError: if an option is a callable that cannot be named by import path.
+        """
+        payload = {
+            "format": _FORMAT,
+            "version": _VERSION,
+            "algorithm": import_path(type(self.model), "The model's class"),
+            "options": self.options.to_dict(),
+            "encoder": self.encoder.describe(),
+        }
+        path = Path(path)
+        if not path.suffix:
+            path = path.with_suffix(".zip")
+        with atomic_path(path) as tmp:
+            self.model.save(tmp)
+            with zipfile.ZipFile(tmp, "a") as archive:
+                archive.writestr(POLICY_ENTRY, json.dumps(payload, indent=1))
+        return path
+
+    @classmethod
+    def load(
+        cls, path: str | Path, env: Any = None, device: str | th.device = "auto", seed: int | None = None
+    ) -> JointPolicy:
+        """Load a policy written by :meth:`save`: the model, its options and its encoder.
+
+        :param path: the file.
+        :param env: optionally the env it will act in (PettingZoo, ``SequentialEnv`` or vec env),
+            checked against the saved agents, spaces and options.
+        :param device: torch device of the model.
+        :param seed: seed of the generator of random acting orders.
+        :raises ValueError: for a file that is not a saved policy, or an ``env`` that differs
+            (naming the first mismatch).
+        """
+        path = Path(path)
+        if not path.exists() and not path.suffix and path.with_suffix(".zip").exists():
+            path = path.with_suffix(".zip")
+        payload = read_policy_entry(path)
+        if payload is None:
+            raise ValueError(
+                f"{path} is a Stable-Baselines3 model without seqmarl's options (not written by "
+                "JointPolicy.save): load it with its algorithm (e.g. PPO.load) and build "
+                "JointPolicy(model, env, order=..., ...) with the options it was trained with."
+            )
+        if payload.get("format") != _FORMAT or int(payload.get("version", 0)) > _VERSION:
+            raise ValueError(
+                f"{path} holds a {payload.get('format')!r} v{payload.get('version')} entry this seqmarl cannot read."
+            )
+        options = SequentialOptions.from_dict(payload["options"])
+        encoder = SequentialEncoder.from_description(payload["encoder"])
+        if env is not None:
+            check_env_matches(env, encoder, options)
+        algorithm = import_object(payload["algorithm"])
+        model = algorithm.load(path, device=device)
+        return cls(model, options=options, encoder=encoder, seed=seed)
+
+
+def read_policy_entry(path: str | Path) -> dict[str, Any] | None:
+    """The ``seqmarl.json`` entry of a saved policy, or ``None`` for a plain SB3 zip.
+
+    :raises ValueError: for a file that is not a readable zip, naming it.
     """
-    returns: list[float] = []
-    lengths: list[int] = []
-    for episode in range(n_episodes):
-        observations, infos = par_env.reset(seed=None if seed is None else seed + episode)
-        live = live_agents(possible_agents, par_env.agents)
-        total, length = 0.0, 0
-        while live:
-            actions = act(observations, infos, live)
-            observations, rewards, terminations, truncations, infos = par_env.step(actions)
-            length += 1
-            total += checked_team_reward(team_reward_fn, rewards, length)
-            live = live_agents(possible_agents, par_env.agents, terminations, truncations)
-        returns.append(total)
-        lengths.append(length)
-    return returns, lengths
+    try:
+        with zipfile.ZipFile(path) as archive:
+            if POLICY_ENTRY not in archive.namelist():
+                return None
+            return json.loads(archive.read(POLICY_ENTRY))
+    except (zipfile.BadZipFile, OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path} is not a readable saved model ({exc}).") from exc
 
 
-def evaluate_joint(
-    model: BaseAlgorithm | JointPolicy,
-    env: Any,
-    n_eval_episodes: int = 10,
-    deterministic: bool = True,
-    seed: int | None = None,
-    return_episode_rewards: bool = False,
-    **wrapper_kwargs: Any,
-) -> tuple[float, float] | tuple[list[float], list[int]]:
-    """Team return of a sequentially trained model in the original PettingZoo env.
+def check_env_matches(env: Any, encoder: SequentialEncoder, options: SequentialOptions) -> None:
+    """Check that ``env`` is (a sequential wrapper of) the env a policy was trained on.
 
-    The counterpart of SB3's ``evaluate_policy``: episodes are played in the PettingZoo env (not
-    the wrapper), and the return sums the team reward (``SequentialEnv``'s ``team_reward``) of
-    each real step.
-
-    :param model: the model (or a :class:`JointPolicy` of it).
-    :param env: a PettingZoo env, or a ``SequentialEnv`` (its PettingZoo env is used).
-    :param n_eval_episodes: number of episodes.
-    :param deterministic: greedy or stochastic actions.
-    :param seed: episode ``i`` is reset with ``seed + i`` (``None``: unseeded).
-    :param return_episode_rewards: return the per-episode returns and lengths (in real steps).
-    :param wrapper_kwargs: ``SequentialEnv`` options when ``env`` is a PettingZoo env.
-    :return: ``(mean, std)`` of the team return, or ``(returns, lengths)``.
+    :raises ValueError: naming the first mismatch of agents, spaces or options.
     """
-    if n_eval_episodes < 1:
-        raise ValueError(f"n_eval_episodes must be at least 1, got {n_eval_episodes}.")
-    policy = model if isinstance(model, JointPolicy) else JointPolicy(model, env, **wrapper_kwargs)
-    par_env = env.parallel_env if isinstance(env, SequentialEnv) else as_parallel_env(env)
-    if tuple(par_env.possible_agents) != policy.possible_agents:
-        raise ValueError(
-            f"The env's agents {list(par_env.possible_agents)} differ from the policy's "
-            f"{list(policy.possible_agents)}: evaluate in the env the model was trained on."
-        )
-
-    def act(observations: Mapping[str, Any], infos: Mapping[str, Any], live: list[str]) -> dict[str, Any]:
-        state = par_env.state() if policy.encoder.includes_state else None
-        return policy.predict(observations, deterministic, infos=infos, state=state, agents=live)
-
-    returns, lengths = play_episodes(
-        par_env, policy.possible_agents, act, policy._team_reward_fn, n_eval_episodes, seed
+    parts = sequential_parts(env)
+    if parts is not None:
+        other, other_options = parts
+        for name in SequentialOptions.keys():
+            if getattr(other_options, name) != getattr(options, name):
+                raise ValueError(
+                    f"The env was wrapped with {name}={getattr(other_options, name)!r}, but the policy was "
+                    f"trained with {name}={getattr(options, name)!r}: wrap it with the policy's options "
+                    "(policy.options) or pass the PettingZoo env."
+                )
+        spaces_of = other.observation_spaces, other.actions.agent_spaces
+        encoder.check_spaces(other.agents, spaces_of[0].__getitem__, spaces_of[1].__getitem__)
+        return
+    par_env = as_parallel_env(env)
+    encoder.check_spaces(
+        par_env.possible_agents, par_env.observation_space, par_env.action_space, getattr(par_env, "state_space", None)
     )
-    if return_episode_rewards:
-        return returns, lengths
-    return float(np.mean(returns)), float(np.std(returns))

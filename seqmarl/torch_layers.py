@@ -2,48 +2,74 @@
 
 :class:`AgentAttentionExtractor` is the paper's MHA module (Sec. 4.2, Fig. 2) as an SB3
 ``BaseFeaturesExtractor``, so every SB3 / sb3-contrib algorithm takes it through
-``policy_kwargs``. It asks the env's :class:`~seqmarl.SequentialEncoder` for the layout.
+``policy_kwargs``. It reads the observation by the env's
+:class:`~seqmarl.sequential.layout.ObservationLayout` (a small value that is saved with the
+model, not a pickled encoder).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
 from seqmarl.sequential.encoding import SequentialEncoder
-from seqmarl.sequential.env import SequentialEnv
+from seqmarl.sequential.layout import ObservationLayout
+from seqmarl.sequential.vec_env import sequential_parts
 
 
-def encoder_of(env: Any) -> SequentialEncoder:
-    """The :class:`~seqmarl.SequentialEncoder` of a ``SequentialEnv``, its VecEnv, or an encoder.
+def layout_of(env: Any) -> ObservationLayout:
+    """The observation layout of a sequential env, a VecEnv of them, an encoder or a layout.
 
-    :raises TypeError: for anything that is not (built on) a ``SequentialEnv``.
+    :raises TypeError: for anything that is not (built on) a sequential env.
     """
-    if isinstance(env, SequentialEncoder):
+    if isinstance(env, ObservationLayout):
         return env
-    if isinstance(env, SequentialEnv):
-        return env.encoder
-    if isinstance(env, VecEnv):
-        try:
-            encoder = env.get_attr("encoder", indices=[0])[0]
-        except AttributeError:
-            encoder = None
-        if isinstance(encoder, SequentialEncoder):
-            return encoder
-    unwrapped = getattr(env, "unwrapped", None)
-    if isinstance(unwrapped, SequentialEnv):
-        return unwrapped.encoder
+    if isinstance(env, Mapping):
+        return ObservationLayout.from_dict(env)
+    if isinstance(env, SequentialEncoder):
+        return env.observation_layout
+    parts = sequential_parts(env)
+    if parts is not None:
+        return parts[0].observation_layout
     raise TypeError(
-        f"{type(env).__name__} is not a SequentialEnv: the attention extractor reads the sequential "
+        f"{type(env).__name__} is not a SequentialEnv (nor a vec env of them): the extractor reads the sequential "
         "observation layout. Wrap the PettingZoo env with seqmarl.SequentialEnv (or "
         "make_sequential_vec_env) and pass that env, or its `encoder`."
     )
+
+
+def _layout_argument(cls: type, layout: Any, encoder: Any) -> ObservationLayout:
+    """The layout an extractor is given (``layout=``, or an ``encoder=`` as older configs pass)."""
+    source = layout if layout is not None else encoder
+    if source is None:
+        raise TypeError(
+            f"{cls.__name__} needs the env's encoder (its observation layout): use "
+            f"policy_kwargs={cls.__name__}.policy_kwargs(env), or pass "
+            "features_extractor_kwargs=dict(layout=env.encoder.observation_layout)."
+        )
+    if not isinstance(source, ObservationLayout | SequentialEncoder | Mapping):
+        raise TypeError(
+            f"layout must be the env's ObservationLayout (env.encoder.observation_layout), got {type(source).__name__}."
+        )
+    return layout_of(source)
+
+
+def _check_space(observation_space: spaces.Space, layout: ObservationLayout) -> None:
+    if isinstance(observation_space, spaces.Dict):
+        ok = layout.observation_mode == "dict" and set(observation_space.spaces) == set(layout.parts)
+    else:
+        ok = layout.observation_mode == "flat" and observation_space.shape == (layout.obs_dim,)
+    if not ok:
+        raise ValueError(
+            f"The model's observation space {observation_space} is not this SequentialEnv's (the layout the "
+            f"extractor was given: {layout}): the extractor only reads observations of that env."
+        )
 
 
 def agent_position_code(index: th.Tensor, dim: int) -> th.Tensor:
@@ -79,7 +105,9 @@ class AgentAttentionExtractor(BaseFeaturesExtractor):
         model.learn(10_000)
 
     :param observation_space: the sequential env's observation space (flat or dict mode).
-    :param encoder: the env's encoder (``env.encoder``), the single source of the layout.
+    :param layout: the env's observation layout (``env.encoder.observation_layout``, or its
+        ``to_dict()``), the single source of where the parts are.
+    :param encoder: the env's encoder, instead of ``layout`` (only its layout is kept).
     :param n_heads: attention heads (paper, Table 8: 3).
     :param latent_dim: size of each head's query/key/value (paper: 4).
     :param features_dim: output size, own features plus ``n_heads * latent_dim`` attention features.
@@ -92,38 +120,21 @@ class AgentAttentionExtractor(BaseFeaturesExtractor):
     def __init__(
         self,
         observation_space: spaces.Space,
-        encoder: SequentialEncoder | None = None,
+        layout: ObservationLayout | Mapping[str, Any] | None = None,
         n_heads: int = 3,
         latent_dim: int = 4,
         features_dim: int = 128,
         own_hidden: tuple[int, ...] | list[int] = (64,),
         id_dim: int = 8,
+        encoder: SequentialEncoder | None = None,
     ) -> None:
-        if encoder is None:
-            raise TypeError(
-                "AgentAttentionExtractor needs the env's encoder: use "
-                "policy_kwargs=AgentAttentionExtractor.policy_kwargs(env), or pass "
-                "features_extractor_kwargs=dict(encoder=env.encoder)."
-            )
-        if not isinstance(encoder, SequentialEncoder):
-            raise TypeError(f"encoder must be a SequentialEncoder (env.encoder), got {type(encoder).__name__}.")
-        if not encoder.share_actions:
+        layout = _layout_argument(type(self), layout, encoder)
+        if not layout.share_actions:
             raise ValueError(
                 "This SequentialEnv hides the previous agents' actions (share_actions=False): there is "
                 "nothing to attend over. Use share_actions=True, or the default MlpPolicy for the baseline."
             )
-        expected = encoder.observation_space
-        if (
-            type(observation_space) is not type(expected)
-            or observation_space.shape != expected.shape
-            or (
-                isinstance(expected, spaces.Dict) and set(observation_space.spaces) != set(expected.spaces)  # type: ignore[attr-defined]
-            )
-        ):
-            raise ValueError(
-                f"The model's observation space {observation_space} is not this SequentialEnv's "
-                f"({expected}): the extractor only reads observations of the env its encoder describes."
-            )
+        _check_space(observation_space, layout)
         if n_heads < 1 or latent_dim < 1 or id_dim < 2 or id_dim % 2:
             raise ValueError("n_heads and latent_dim must be >= 1, id_dim an even number >= 2.")
         attention_dim = n_heads * latent_dim
@@ -134,21 +145,20 @@ class AgentAttentionExtractor(BaseFeaturesExtractor):
                 f"{attention_dim} attention features (n_heads * latent_dim): increase features_dim."
             )
         super().__init__(observation_space, features_dim)
-        self.encoder = encoder
+        self.layout = layout
         self.n_heads, self.latent_dim, self.id_dim = n_heads, latent_dim, id_dim
         self.attention_dim, self.own_dim = attention_dim, own_dim
-        self.register_buffer("agent_codes", agent_position_code(th.arange(encoder.n_agents), id_dim), persistent=False)
+        self.register_buffer("agent_codes", agent_position_code(th.arange(layout.n_agents), id_dim), persistent=False)
 
-        state_dim = encoder.layout["state"].stop - encoder.layout["state"].start if "state" in encoder.layout else 0
         layers: list[nn.Module] = []
-        in_dim = encoder.own_obs_dim + id_dim + state_dim
+        in_dim = layout.own_obs_dim + id_dim + layout.state_dim
         for size in own_hidden:
             layers += [nn.Linear(in_dim, size), nn.ReLU()]
             in_dim = size
         layers += [nn.Linear(in_dim, own_dim), nn.ReLU()]
         self.own_net = nn.Sequential(*layers)
 
-        self.token_net = nn.Linear(encoder.slot_dim + id_dim, attention_dim)
+        self.token_net = nn.Linear(layout.slot_dim + id_dim, attention_dim)
         self.nobody = nn.Parameter(th.zeros(attention_dim))
         self.query_net = nn.Linear(own_dim + id_dim, attention_dim)
         self.key_net = nn.Linear(attention_dim, attention_dim)
@@ -159,12 +169,12 @@ class AgentAttentionExtractor(BaseFeaturesExtractor):
     def policy_kwargs(cls, env: Any, **extractor_kwargs: Any) -> dict[str, Any]:
         """``policy_kwargs`` that plug this extractor into any SB3 policy for ``env``.
 
-        :param env: a ``SequentialEnv``, a VecEnv of them, or their encoder.
+        :param env: a ``SequentialEnv``, a VecEnv of them, their encoder or its layout.
         :param extractor_kwargs: ``n_heads``, ``latent_dim``, ``features_dim``, ``own_hidden``, ``id_dim``.
         """
         return {
             "features_extractor_class": cls,
-            "features_extractor_kwargs": {"encoder": encoder_of(env), **extractor_kwargs},
+            "features_extractor_kwargs": {"layout": layout_of(env).to_dict(), **extractor_kwargs},
         }
 
     def branches(self, observations: Any) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
@@ -173,7 +183,7 @@ class AgentAttentionExtractor(BaseFeaturesExtractor):
         :return: ``(own features, attention features, attention weights)``; the weights have
             shape ``(batch, n_heads, 1 + n_agents)``, column 0 being the "nobody" token.
         """
-        parts = self.encoder.split(observations)
+        parts = self.layout.split(observations)
         agent_id = parts["agent_id"].float()
         acting = agent_id.argmax(dim=-1)
         acting_code = self.agent_codes[acting]
@@ -224,30 +234,37 @@ class ActionConditionedExtractor(BaseFeaturesExtractor):
 
     .. code-block:: python
 
-        model = PPO("MlpPolicy", env, policy_kwargs=dict(
-            features_extractor_class=ActionConditionedExtractor,
-            features_extractor_kwargs=dict(encoder=env.encoder)))
+        model = PPO("MlpPolicy", env, policy_kwargs=ActionConditionedExtractor.policy_kwargs(env))
 
     :param observation_space: the sequential env's observation space (flat or dict mode).
-    :param encoder: the env's encoder (``env.encoder``), the single source of the layout.
+    :param layout: the env's observation layout (``env.encoder.observation_layout`` or its ``to_dict()``).
+    :param encoder: the env's encoder, instead of ``layout`` (only its layout is kept).
     """
 
-    def __init__(self, observation_space: spaces.Space, encoder: SequentialEncoder | None = None) -> None:
-        if not isinstance(encoder, SequentialEncoder):
-            raise TypeError(
-                "ActionConditionedExtractor needs the env's encoder: pass "
-                "features_extractor_kwargs=dict(encoder=env.encoder)."
-            )
-        context = 1 + encoder.n_agents + (encoder.n_agents * encoder.slot_dim if encoder.share_actions else 0)
-        super().__init__(observation_space, features_dim=encoder.obs_dim + encoder.own_obs_dim * context)
-        self.encoder = encoder
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        layout: ObservationLayout | Mapping[str, Any] | None = None,
+        encoder: SequentialEncoder | None = None,
+    ) -> None:
+        layout = _layout_argument(type(self), layout, encoder)
+        _check_space(observation_space, layout)
+        n = layout.n_agents
+        context = 1 + n + (n * layout.slot_dim if layout.share_actions else 0)
+        super().__init__(observation_space, features_dim=layout.obs_dim + layout.own_obs_dim * context)
+        self.layout = layout
+
+    @classmethod
+    def policy_kwargs(cls, env: Any) -> dict[str, Any]:
+        """``policy_kwargs`` that plug this extractor into any SB3 policy for ``env``."""
+        return {"features_extractor_class": cls, "features_extractor_kwargs": {"layout": layout_of(env).to_dict()}}
 
     def forward(self, observations: Any) -> th.Tensor:
         if isinstance(observations, dict):
-            flat = th.cat([observations[name].flatten(1) for name in self.encoder.layout], dim=1)
+            flat = th.cat([observations[name].flatten(1) for name in self.layout.parts], dim=1)
         else:
             flat = observations
-        parts = self.encoder.split(flat)
+        parts = self.layout.split(flat)
         own = parts["observation"]
         context = [th.ones_like(own[:, :1]), parts["agent_id"]]
         if "slots" in parts:

@@ -76,7 +76,7 @@ def test_final_score_is_taken_after_the_last_update():
 def test_team_eval_callback_writes_sb3_style_evaluations_and_the_best_model(tmp_path):
     import numpy as np
 
-    from seqmarl.joint import evaluate_joint
+    from seqmarl.evaluation import evaluate_joint
     from seqmarl.zoo.callbacks import TeamEvalCallback, matrix_score
 
     model = ppo(game="matrix-climbing")

@@ -27,7 +27,7 @@ def test_encode_places_every_part():
     enc = make_encoder()
     slots = enc.empty_slots()
     slots[0, 0] = 1.0
-    slots[0, 1:] = enc.encode_action("a", 2)
+    slots[0, 1:] = enc.actions.encode_action("a", 2)
     obs = enc.encode(np.array([0.5, -0.5]), acting=1, slots=slots)
     parts = enc.split(obs)
     np.testing.assert_array_equal(parts["observation"], [0.5, -0.5])
@@ -87,90 +87,6 @@ def test_action_mask_observation_convention():
     np.testing.assert_array_equal(mask, [True, False, True])
 
 
-def test_heterogeneous_discrete_actions_mask_and_rule():
-    enc = make_encoder({"a": spaces.Discrete(2), "b": spaces.Discrete(5), "c": spaces.Discrete(3, start=1)})
-    assert enc.action_space == spaces.Discrete(5)
-    np.testing.assert_array_equal(enc.action_mask("a"), [1, 1, 0, 0, 0])
-    # out of range: the (choice mod k)-th valid action
-    assert [int(enc.to_agent_action("a", x)) for x in range(5)] == [0, 1, 0, 1, 0]
-    # Discrete(start=1): index 0 is action 1
-    assert [int(enc.to_agent_action("c", x)) for x in range(5)] == [1, 2, 3, 1, 2]
-    np.testing.assert_array_equal(enc.encode_action("c", 3), [0, 0, 1, 0, 0])
-    # env mask merged: b may only use 1 and 3
-    mask = enc.action_mask("b", np.array([0, 1, 0, 1, 0], bool))
-    np.testing.assert_array_equal(mask, [0, 1, 0, 1, 0])
-    assert [int(enc.to_agent_action("b", x, mask)) for x in range(5)] == [1, 1, 1, 3, 1]
-
-
-def test_mask_without_valid_action_is_an_error():
-    enc = make_encoder()
-    with pytest.raises(ValueError, match="allows no action"):
-        enc.action_mask("a", np.zeros(3, bool))
-    with pytest.raises(ValueError, match="has 2 entries"):
-        enc.action_mask("a", np.ones(2, bool))
-
-
-def test_multidiscrete_actions():
-    enc = make_encoder({a: spaces.MultiDiscrete([2, 3]) for a in AGENTS})
-    assert enc.action_space == spaces.MultiDiscrete([2, 3])
-    np.testing.assert_array_equal(enc.encode_action("a", np.array([1, 2])), [0, 1, 0, 0, 1])
-    np.testing.assert_array_equal(enc.to_agent_action("a", np.array([1, 0])), [1, 0])
-
-
-def test_box_actions_are_rescaled_and_padded():
-    enc = make_encoder(
-        {
-            "a": spaces.Box(0.0, 10.0, (2,), np.float32),
-            "b": spaces.Box(-1.0, 1.0, (3,), np.float32),
-            "c": spaces.Box(np.array([-2.0]), np.array([2.0]), dtype=np.float32),
-        }
-    )
-    assert enc.action_space == spaces.Box(-1, 1, (3,), np.float32)
-    executed = enc.to_agent_action("a", np.array([-1.0, 0.5, 0.9], np.float32))
-    np.testing.assert_allclose(executed, [0.0, 7.5])
-    # the encoding is the normalized action (back in [-1, 1]), padded with zeros
-    np.testing.assert_allclose(enc.encode_action("a", executed), [-1.0, 0.5, 0.0])
-    np.testing.assert_allclose(enc.to_agent_action("c", np.array([0.5, 1, 1], np.float32)), [1.0])
-    assert enc.action_mask("a").size == 0
-
-
-@pytest.mark.parametrize(
-    "action",
-    [5, -1, 1.5, np.array([1, 1])],
-)
-def test_action_outside_common_space_raises(action):
-    enc = make_encoder({"a": spaces.Discrete(2), "b": spaces.Discrete(5), "c": spaces.Discrete(3)})
-    with pytest.raises(ValueError, match="outside the sequential env's action space"):
-        enc.to_agent_action("a", action)
-
-
-def test_box_action_out_of_bounds_raises():
-    enc = make_encoder({a: spaces.Box(-1, 1, (2,), np.float32) for a in AGENTS})
-    with pytest.raises(ValueError, match="outside"):
-        enc.to_agent_action("a", np.array([1.5, 0.0], np.float32))
-    with pytest.raises(ValueError, match="outside"):
-        enc.to_agent_action("a", np.array([np.nan, 0.0], np.float32))
-
-
-def test_mixed_action_kinds_rejected():
-    with pytest.raises(ValueError, match="mix action space types"):
-        make_encoder({"a": spaces.Discrete(2), "b": spaces.Box(-1, 1, (2,)), "c": spaces.Discrete(2)})
-
-
-@pytest.mark.parametrize(
-    "space",
-    [
-        spaces.Tuple([spaces.Discrete(2), spaces.Discrete(2)]),
-        spaces.Dict({"x": spaces.Discrete(2)}),
-        spaces.Box(-1, 1, (2, 2)),
-        spaces.MultiBinary(3),
-    ],
-)
-def test_unsupported_action_spaces_rejected(space):
-    with pytest.raises(TypeError, match="unsupported action space"):
-        make_encoder({a: space for a in AGENTS})
-
-
 def test_unsupported_observation_space_rejected():
     obs = {a: spaces.Graph(spaces.Box(0, 1, (2,)), None) for a in AGENTS}
     with pytest.raises(TypeError, match="no fixed-size encoding"):
@@ -210,8 +126,7 @@ def test_invalid_constructor_arguments():
 
 def test_agent_input_merges_observation_and_info_masks():
     obs_spaces = {
-        a: spaces.Dict({"observation": spaces.Box(0, 1, (2,)), "action_mask": spaces.MultiBinary(3)})
-        for a in AGENTS
+        a: spaces.Dict({"observation": spaces.Box(0, 1, (2,)), "action_mask": spaces.MultiBinary(3)}) for a in AGENTS
     }
     enc = make_encoder({"a": spaces.Discrete(3), "b": spaces.Discrete(4), "c": spaces.Discrete(4)}, obs_spaces)
     observation = {"observation": np.array([0.5, 0.25]), "action_mask": [1, 1, 0]}

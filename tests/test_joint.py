@@ -30,10 +30,10 @@ def test_joint_policy_acts_exactly_as_the_wrapper(order):
             if info.get("round_end"):
                 break
         expected = info["joint_action"]
-        current = policy.new_round(raw_obs, raw_infos, order=order_this_round)
-        while not current.complete:
-            current.act(model.predict(current.observation(), deterministic=True)[0])
-        assert current.joint_action == expected
+        rounds = policy.new_rounds([raw_obs], [raw_infos], orders=[order_this_round])
+        while not rounds.complete.all():
+            rounds.act(model.predict(rounds.observe(), deterministic=True)[0])
+        assert rounds.joint_actions()[0] == expected
         raw_obs, _, _, _, raw_infos = raw.step(expected)
 
 

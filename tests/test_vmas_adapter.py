@@ -6,13 +6,15 @@ import pytest
 vmas = pytest.importorskip("vmas")
 torch = pytest.importorskip("torch")
 
+from stable_baselines3.common.vec_env import VecMonitor  # noqa: E402
+
 from seqmarl import SequentialEnv, SequentialVecEnv, transformed_gamma  # noqa: E402
 from seqmarl.adapters.vmas import VmasEnvBatch, VmasParallelEnv  # noqa: E402
 
 
 def test_batched_vmas_matches_the_raw_simulator():
     n_envs, max_steps = 4, 3
-    vec_env = SequentialVecEnv(VmasEnvBatch("balance", n_envs, max_steps=max_steps, seed=0), order="random")
+    vec_env = VecMonitor(SequentialVecEnv(VmasEnvBatch("balance", n_envs, max_steps=max_steps, seed=0), order="random"))
     raw = vmas.make_env(
         "balance", num_envs=n_envs, max_steps=max_steps, seed=0, dict_spaces=True, terminated_truncated=True
     )

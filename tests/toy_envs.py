@@ -159,3 +159,41 @@ class PoisonWeightsCallback(BaseCallback):
                 for parameter in self.model.policy.parameters():
                     parameter.fill_(float("nan"))
         return True
+
+
+def random_actions(space, n, rng):
+    if isinstance(space, spaces.Discrete):
+        return rng.integers(0, space.n, n)
+    if isinstance(space, spaces.MultiDiscrete):
+        return rng.integers(0, space.nvec, (n, len(space.nvec)))
+    return rng.uniform(-1, 1, (n, *space.shape)).astype(np.float32)
+
+
+#: small envs that exercise one rule each (departures, time limits, masks, action and observation kinds)
+TOYS = {
+    "departures": lambda: ToyEnv(departures={"a1": 1, "a2": 3}, episode_length=5),
+    "staggered_departures": lambda: ToyEnv(n_agents=4, departures={"a0": 2, "a3": 1}, episode_length=4),
+    "truncation": lambda: ToyEnv(truncate=True, episode_length=3),
+    "masks_in_infos": lambda: ToyEnv(
+        action_spaces={"a0": spaces.Discrete(2), "a1": spaces.Discrete(4), "a2": spaces.Discrete(4)},
+        mask_fn=lambda agent, t: [1, t % 2, 1, 0] if agent != "a0" else [t % 2, 1],
+    ),
+    "masks_in_obs": lambda: ToyEnv(mask_fn=lambda agent, t: [1, agent != "a1", t % 2], mask_in="obs"),
+    "box": lambda: ToyEnv(
+        action_spaces={
+            "a0": spaces.Box(0, 5, (2,), np.float32),
+            "a1": spaces.Box(-1, 1, (3,), np.float32),
+            "a2": spaces.Box(-2, 2, (1,), np.float64),
+        }
+    ),
+    "multidiscrete": lambda: ToyEnv(
+        action_spaces={f"a{i}": spaces.MultiDiscrete([2, 3 + i], start=[i, 0]) for i in range(3)}
+    ),
+    "hetero_obs": lambda: ToyEnv(
+        observation_spaces={
+            "a0": spaces.Box(-1, 1, (2,), np.float32),
+            "a1": spaces.Discrete(5),
+            "a2": spaces.Box(0, 3, (4,), np.float32),
+        }
+    ),
+}

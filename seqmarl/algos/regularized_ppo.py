@@ -31,7 +31,7 @@ from stable_baselines3.common.distributions import Distribution
 from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
 from torch import nn
 
-from seqmarl.torch_layers import AgentAttentionExtractor, encoder_of
+from seqmarl.torch_layers import AgentAttentionExtractor, layout_of
 
 
 def _mlp(in_dim: int, sizes: list[int], activation: type[nn.Module]) -> tuple[nn.Sequential, int]:
@@ -215,7 +215,7 @@ class RegularizedPPO(PPO):
         policy_kwargs = dict(kwargs.pop("policy_kwargs", None) or {})
         if env is not None and "features_extractor_class" not in policy_kwargs:
             policy_kwargs.update(
-                AgentAttentionExtractor.policy_kwargs(encoder_of(env), n_heads=n_heads, latent_dim=latent_dim)
+                AgentAttentionExtractor.policy_kwargs(layout_of(env), n_heads=n_heads, latent_dim=latent_dim)
             )
         super().__init__(policy, env, ent_coef=ent_coef, policy_kwargs=policy_kwargs, **kwargs)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import copy
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Literal
 
 import numpy as np
@@ -19,8 +19,10 @@ from torch.nn import functional as F
 
 from seqmarl.distill.collect import Collector, Dataset
 from seqmarl.distill.policy import BoxLoss, DecentralizedPolicy
-from seqmarl.joint import JointPolicy
-from seqmarl.sequential.env import SequentialEnv, as_parallel_env
+from seqmarl.joint import JointPolicy, check_env_matches
+from seqmarl.sequential.env import SequentialEnv
+from seqmarl.sequential.options import SequentialOptions
+from seqmarl.sequential.parallel import as_parallel_env
 
 Rollout = Literal["greedy", "stochastic"]
 Labels = Literal["greedy", "sampled"]
@@ -75,11 +77,10 @@ class _Trainer:
         target, mask = batch["target"], batch["mask"]
         if self.policy.discrete:
             logits = out.masked_fill(~mask, float("-inf"))
-            nvec = self.policy.encoder.common_nvec
-            offsets = np.concatenate([[0], np.cumsum(nvec)])
+            offsets = self.policy.encoder.component_offsets
             return sum(  # type: ignore[return-value]
                 F.cross_entropy(logits[:, offsets[c] : offsets[c + 1]], target[:, c], reduction="none")
-                for c in range(len(nvec))
+                for c in range(len(offsets) - 1)
             )
         weight = mask.to(out.dtype)
         if self.policy.box_loss == "mse":
@@ -156,7 +157,10 @@ class _Trainer:
 
 
 def _environments(
-    model: BaseAlgorithm, env_fn: Callable[[], Any], n_envs: int, wrapper_kwargs: dict[str, Any]
+    model: BaseAlgorithm | JointPolicy,
+    env_fn: Callable[[], Any],
+    n_envs: int,
+    options: SequentialOptions | Mapping[str, Any] | None,
 ) -> tuple[JointPolicy, list[Any]]:
     if not callable(env_fn):
         raise TypeError(
@@ -168,7 +172,13 @@ def _environments(
         raise ValueError("env_fn returned the same env instance twice; it must build a new env on every call.")
     first = built[0]
     # JointPolicy checks that the model was trained on this env's SequentialEnv (same spaces).
-    joint = JointPolicy(model, first, **wrapper_kwargs)
+    if isinstance(model, JointPolicy):
+        if options is not None:
+            raise ValueError("A JointPolicy knows its options: do not pass them to distill as well.")
+        check_env_matches(first, model.encoder, model.options)
+        joint = model
+    else:
+        joint = JointPolicy(model, first, options)
     envs = [env.parallel_env if isinstance(env, SequentialEnv) else as_parallel_env(env) for env in built]
     for env in envs[1:]:
         if tuple(env.possible_agents) != joint.possible_agents:
@@ -177,7 +187,7 @@ def _environments(
 
 
 def distill(
-    model: BaseAlgorithm,
+    model: BaseAlgorithm | JointPolicy,
     env_fn: Callable[[], Any],
     n_samples: int = 20_000,
     rollout: Rollout = "greedy",
@@ -197,7 +207,8 @@ def distill(
     seed: int | None = 0,
     progress_bar: bool = True,
     device: str = "cpu",
-    wrapper_kwargs: dict[str, Any] | None = None,
+    options: SequentialOptions | Mapping[str, Any] | None = None,
+    wrapper_kwargs: Mapping[str, Any] | None = None,
 ) -> DecentralizedPolicy:
     """Distill a sequentially trained model into decentralized per-agent policies.
 
@@ -211,7 +222,8 @@ def distill(
         print(policy.info.agreement)                  # action agreement on held-out episodes
         policy.evaluate(simple_spread_v3.parallel_env(), n_eval_episodes=100)
 
-    :param model: an SB3 / sb3-contrib model trained on a :class:`~seqmarl.SequentialEnv`.
+    :param model: an SB3 / sb3-contrib model trained on a :class:`~seqmarl.SequentialEnv`, or its
+        :class:`~seqmarl.JointPolicy` (e.g. ``JointPolicy.load(path)``, which knows its options).
     :param env_fn: factory of the PettingZoo env (or of the ``SequentialEnv`` the model was trained on).
     :param n_samples: agent decisions to record for behaviour cloning.
     :param rollout: the sequential policy moves the env with its ``"greedy"`` or ``"stochastic"`` actions.
@@ -235,8 +247,9 @@ def distill(
     :param seed: seeds episodes, network initialization, sampling and the split.
     :param progress_bar: show tqdm progress bars.
     :param device: torch device of the decentralized networks.
-    :param wrapper_kwargs: ``SequentialEnv`` options the model was trained with, when ``env_fn``
-        builds a PettingZoo env.
+    :param options: the :class:`~seqmarl.SequentialOptions` the model was trained with, when
+        ``env_fn`` builds a PettingZoo env and ``model`` is not a ``JointPolicy``.
+    :param wrapper_kwargs: the options as a dict (the former name of ``options``).
     :return: the :class:`DecentralizedPolicy`; ``policy.info`` holds the training curve,
         action agreement and timings.
     """
@@ -262,7 +275,9 @@ def distill(
     wall, cpu = time.perf_counter(), time.process_time()
     if seed is not None:
         th.manual_seed(seed)
-    joint, envs = _environments(model, env_fn, n_envs, dict(wrapper_kwargs or {}))
+    if options is not None and wrapper_kwargs is not None:
+        raise ValueError("Pass the sequential options once: `options=` or `wrapper_kwargs=`, not both.")
+    joint, envs = _environments(model, env_fn, n_envs, options if options is not None else wrapper_kwargs)
     first = envs[0]
     agents = joint.possible_agents
     policy = DecentralizedPolicy(
@@ -272,7 +287,7 @@ def distill(
         shared=shared,
         net_arch=net_arch,
         box_loss=box_loss,
-        team_reward=joint.team_reward,
+        team_reward=joint.options.team_reward,
         device=device,
     )
     rng = np.random.default_rng(seed)

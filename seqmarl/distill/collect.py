@@ -1,8 +1,9 @@
 """Rollouts for distillation: each agent's own observation and the sequential policy's action.
 
-Rounds are played with :class:`~seqmarl.JointPolicy`'s :class:`~seqmarl.sequential.Round`, so
-the sequential policy sees exactly what it saw in training; several env copies advance in
-lockstep so that the model is queried once per sub-step for all copies.
+Rounds are played with :class:`~seqmarl.JointPolicy`'s rounds (the round engine's
+:class:`~seqmarl.sequential.round.RoundBatch`), so the sequential policy sees exactly what it
+saw in training; several env copies advance in lockstep so that the model is queried once per
+sub-step for all copies.
 """
 
 from __future__ import annotations
@@ -69,12 +70,10 @@ class Collector:
         self.envs = list(envs)
         self._rng = np.random.default_rng(seed)
         # Box actions: the valid dimensions of each agent's action (its "mask" in the dataset).
-        self._box_dims: list[np.ndarray] = []
-        if self.encoder.action_kind == "box":
-            for agent in self.encoder.agents:
-                dims = np.zeros(self.encoder.action_encoding_dim, dtype=bool)
-                dims[: int(self.encoder.agent_action_spaces[agent].shape[0])] = True  # type: ignore[index]
-                self._box_dims.append(dims)
+        rules = self.encoder.actions
+        self._box_dims = (
+            np.arange(rules.encoding_dim)[None, :] < rules.box_dims[:, None] if rules.kind == "box" else np.zeros(0)
+        )
         self._state: list[tuple[dict, dict, list[str]]] = []
         self._episode_ids: list[int] = []
         self._next_episode = 0
@@ -115,71 +114,63 @@ class Collector:
         :param progress: a tqdm bar to advance by the decisions recorded.
         """
         encoder = self.encoder
-        box = encoder.action_kind == "box"
+        rules = encoder.actions
+        box = rules.kind == "box"
         own_rows: list[np.ndarray] = []
         mask_rows: list[np.ndarray] = []
-        encodings: list[np.ndarray] = []
-        agent_rows: list[int] = []
-        step_rows: list[int] = []
-        episode_rows: list[int] = []
+        target_rows: list[np.ndarray] = []
+        agent_rows: list[np.ndarray] = []
+        step_rows: list[np.ndarray] = []
+        episode_rows: list[np.ndarray] = []
         count = 0
         while count < n_samples:
-            labels, behaviours = [], []
-            for observations, infos, live in self._state:
-                labels.append(self.joint.new_round(observations, infos, agents=live))
-                if isinstance(behaviour, bool):
-                    behaviours.append(self.joint.new_round(observations, infos, agents=live))
+            observations = [observation for observation, _, _ in self._state]
+            infos = [info for _, info, _ in self._state]
+            lives = [live for _, _, live in self._state]
+            labels = self.joint.new_rounds(observations, infos, agents=lives)
             self.joint.play_rounds(labels, label_deterministic)
             if isinstance(behaviour, bool):
+                behaviours = self.joint.new_rounds(observations, infos, agents=lives)
                 self.joint.play_rounds(behaviours, behaviour)
-                moves = [current.joint_action for current in behaviours]
+                moves = behaviours.joint_actions()
             elif isinstance(behaviour, DecentralizedPolicy):
                 moves = behaviour.predict_batch(
-                    [{a: observations[a] for a in live} for observations, _, live in self._state],
+                    [{a: obs[a] for a in live} for obs, live in zip(observations, lives, strict=True)],
                     deterministic=True,
-                    infos=[infos for _, infos, _ in self._state],
+                    infos=infos,
                 )
-            for index, current in enumerate(labels):
-                observations, infos, live = self._state[index]
-                for agent in current.order:
-                    # The own observation and mask exactly as the agent will see them at
-                    # decentralized execution (the encoder's rules, given only this agent's data).
-                    own, mask = encoder.agent_input(agent, observations[agent], infos.get(agent))
-                    agent_index = encoder.agent_index[agent]
-                    own_rows.append(own)
-                    mask_rows.append(self._box_dims[agent_index] if box else mask)
-                    encodings.append(encoder.encode_action(agent, current.joint_action[agent]))
-                    agent_rows.append(agent_index)
-                    step_rows.append(self._next_step)
-                    episode_rows.append(self._episode_ids[index])
-                    count += 1
+            joints = labels.joint_actions()
+            for index in range(len(self.envs)):
+                # The own observations and masks of the round are the encoder's, given only each
+                # agent's data: exactly what the agent sees at decentralized execution.
+                agents = labels.order_index[index, : labels.length[index]]
+                own_rows.append(labels.own[index, agents])
+                mask_rows.append(self._box_dims[agents] if box else labels.masks[index, agents])
+                if box:
+                    target_rows.append(labels.slots[index, agents, 1:])
+                else:  # the executed choice of each component, as an index of the common space
+                    target_rows.append(labels.executed[index, agents])
+                agent_rows.append(agents)
+                step_rows.append(np.full(len(agents), self._next_step))
+                episode_rows.append(np.full(len(agents), self._episode_ids[index]))
+                count += len(agents)
                 self._next_step += 1
                 if behaviour is None:
-                    actions = current.joint_action
+                    actions = joints[index]
                 elif isinstance(behaviour, bool | DecentralizedPolicy):
                     actions = moves[index]
                 else:
-                    actions = behaviour({a: observations[a] for a in live}, infos)
+                    actions = behaviour({a: observations[index][a] for a in lives[index]}, infos[index])
                 self._state[index] = self._advance(index, actions)
             if progress is not None:
-                progress.update(sum(len(r.order) for r in labels))
-        encoded = np.stack(encodings)
-        if box:
-            target = encoded
-        else:
-            # the executed choice of each component (its one-hot in the slot encoding)
-            offsets = encoder.component_offsets
-            target = np.stack(
-                [np.argmax(encoded[:, offsets[c] : offsets[c + 1]], axis=1) for c in range(len(offsets) - 1)],
-                axis=1,
-            )
+                progress.update(int(labels.length.sum()))
         return Dataset(
-            own=np.stack(own_rows).astype(np.float32),
-            agent=np.asarray(agent_rows, dtype=np.int64),
-            target=target,
-            mask=np.stack(mask_rows),
-            step=np.asarray(step_rows, dtype=np.int64),
-            episode=np.asarray(episode_rows, dtype=np.int64),
+            own=np.concatenate(own_rows).astype(np.float32),
+            agent=np.concatenate(agent_rows).astype(np.int64),
+            target=np.concatenate(target_rows).astype(np.float32 if box else np.int64),
+            mask=np.concatenate(mask_rows),
+            step=np.concatenate(step_rows).astype(np.int64),
+            episode=np.concatenate(episode_rows).astype(np.int64),
         )
 
     def _advance(self, index: int, actions: dict[str, Any]) -> tuple[dict, dict, list[str]]:

@@ -13,11 +13,11 @@ import torch as th
 from gymnasium import spaces
 from torch import nn
 
-from seqmarl.joint import play_episodes
-from seqmarl.sequential.batched_actions import BatchedActionMap
+from seqmarl.evaluation import play_episodes
 from seqmarl.sequential.encoding import SequentialEncoder
-from seqmarl.sequential.env import SequentialEnv, as_parallel_env
-from seqmarl.sequential.round import TeamReward, resolve_team_reward
+from seqmarl.sequential.env import SequentialEnv
+from seqmarl.sequential.options import SequentialOptions, TeamReward
+from seqmarl.sequential.parallel import as_parallel_env
 
 BoxLoss = Literal["gaussian", "mse"]
 _FORMAT = "seqmarl.DecentralizedPolicy"
@@ -131,6 +131,8 @@ class DecentralizedPolicy:
         # Only own_observation / action masks / action mapping are used: the same rules as training.
         self.encoder = SequentialEncoder(list(possible_agents), self.observation_spaces, self.action_spaces)
         self.shared, self.net_arch, self.box_loss = bool(shared), tuple(int(h) for h in net_arch), box_loss
+        #: the options of evaluation (only the team reward matters to decentralized agents)
+        self.options = SequentialOptions(team_reward=team_reward)
         self.team_reward = team_reward
         self.device = th.device(device)
         self.network = AgentNetworks(
@@ -140,7 +142,7 @@ class DecentralizedPolicy:
             self.shared,
             self.net_arch,
         ).to(self.device)
-        self._actions = BatchedActionMap(self.encoder)
+        self._actions = self.encoder.actions
         self.info = DistillInfo()
 
     # ------------------------------------------------------------------ properties
@@ -151,7 +153,7 @@ class DecentralizedPolicy:
     @property
     def discrete(self) -> bool:
         """Whether the agents have (Multi)Discrete actions (else ``Box``)."""
-        return self.encoder.action_kind != "box"
+        return self.encoder.actions.kind != "box"
 
     # ------------------------------------------------------------------ inputs and outputs
     def agent_input(
@@ -194,7 +196,7 @@ class DecentralizedPolicy:
         logits = out.masked_fill(~th.as_tensor(masks, device=self.device), float("-inf"))
         offsets = self.encoder.component_offsets
         choices = []
-        for c in range(len(self.encoder.common_nvec)):
+        for c in range(len(offsets) - 1):
             part = logits[:, offsets[c] : offsets[c + 1]]
             if deterministic:
                 choices.append(part.argmax(dim=-1))
@@ -256,7 +258,7 @@ class DecentralizedPolicy:
         out = self.outputs(np.stack(own), index_array)
         choices = self.common_actions(out, mask_array, index_array, deterministic)
         # The encoder's action rules (to_agent_action), applied to all rows at once.
-        executed, _ = self._actions.map(index_array, choices, mask_array)
+        executed, _ = self._actions.to_agent(index_array, choices, mask_array)
         for row, (i, agent) in enumerate(where):
             results[i][agent] = self._actions.value(int(index_array[row]), executed[row])
         return results
@@ -309,7 +311,7 @@ class DecentralizedPolicy:
                     "shared": self.shared,
                     "net_arch": list(self.net_arch),
                     "box_loss": self.box_loss,
-                    "team_reward": self.team_reward if isinstance(self.team_reward, str) else "mean",
+                    "team_reward": self.options.to_dict()["team_reward"],
                 },
                 "state_dict": self.network.state_dict(),
                 "info": asdict(self.info),
@@ -332,8 +334,13 @@ class DecentralizedPolicy:
             raise ValueError(f"{path} is not a file written by DecentralizedPolicy.save().")
         if data["version"] > _VERSION:
             raise ValueError(f"{path} was written by a newer seqmarl (format version {data['version']}).")
+        config = dict(data["config"])
+        # a callable team reward is stored by import path
+        config["team_reward"] = SequentialOptions.from_dict(
+            {"team_reward": config.get("team_reward", "mean")}
+        ).team_reward
         policy = cls(
-            data["possible_agents"], data["observation_spaces"], data["action_spaces"], device=device, **data["config"]
+            data["possible_agents"], data["observation_spaces"], data["action_spaces"], device=device, **config
         )
         policy.network.load_state_dict(data["state_dict"])
         policy.info = DistillInfo(**data["info"])
@@ -358,12 +365,11 @@ def evaluate_decentralized(
     if n_eval_episodes < 1:
         raise ValueError(f"n_eval_episodes must be at least 1, got {n_eval_episodes}.")
     par_env = policy.check_env(env)
-    team_fn = resolve_team_reward(policy.team_reward)
 
     def act(observations: Mapping[str, Any], infos: Mapping[str, Any], live: list[str]) -> dict[str, Any]:
         return policy.predict({a: observations[a] for a in live}, deterministic, infos=infos)
 
-    returns, lengths = play_episodes(par_env, policy.possible_agents, act, team_fn, n_eval_episodes, seed)
+    returns, lengths = play_episodes(par_env, policy.possible_agents, act, policy.options, n_eval_episodes, seed)
     if return_episode_rewards:
         return returns, lengths
     return float(np.mean(returns)), float(np.std(returns))

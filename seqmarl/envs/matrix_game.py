@@ -348,6 +348,14 @@ class MatrixGame(ParallelEnv):
                 stage[t, m] = self._payoffs[m][joint]
         return self._backward(stage, gamma)
 
+    def exact_score(self, act_fn: ActFn) -> float:
+        """The score the paper plots: the summed exact return of ``act_fn`` from every start task."""
+        return float(self.score_deterministic(act_fn).sum())
+
+    def exact_optimum(self) -> float:
+        """The best :meth:`exact_score`: the summed optimal value of every start task."""
+        return float(self.optimal_task_values().sum())
+
     def score_stochastic(self, prob_fn: ProbFn, gamma: float = 1.0) -> FloatArray:
         """Exact expected return of a stochastic joint policy from each start task.
 

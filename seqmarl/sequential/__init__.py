@@ -1,19 +1,28 @@
-"""The sequential transformation: encoder, round rules, the Gymnasium wrapper and its VecEnv."""
+"""The sequential transformation: options, encoder, action rules, the round engine, the env and vec env."""
 
-from seqmarl.sequential.backends import EnvBatch, LocalEnvBatch, SubprocEnvBatch
-from seqmarl.sequential.batched import SequentialVecEnv
+from seqmarl.sequential.actions import ActionRules
+from seqmarl.sequential.backends import EnvBatch, LocalEnvBatch
 from seqmarl.sequential.encoding import SequentialEncoder
-from seqmarl.sequential.env import EpisodeOverError, SequentialEnv, as_parallel_env, transformed_gamma
-from seqmarl.sequential.round import Round
-from seqmarl.sequential.vec_env import make_sequential_vec_env
+from seqmarl.sequential.engine import RoundEngine
+from seqmarl.sequential.env import EpisodeOverError, SequentialEnv, transformed_gamma
+from seqmarl.sequential.layout import ObservationLayout
+from seqmarl.sequential.options import SequentialOptions
+from seqmarl.sequential.parallel import as_parallel_env
+from seqmarl.sequential.round import RoundBatch
+from seqmarl.sequential.vec_env import SequentialVecEnv, make_sequential_vec_env
+from seqmarl.sequential.workers import SubprocEnvBatch
 
 __all__ = [
+    "ActionRules",
     "EnvBatch",
     "EpisodeOverError",
     "LocalEnvBatch",
-    "Round",
+    "ObservationLayout",
+    "RoundBatch",
+    "RoundEngine",
     "SequentialEncoder",
     "SequentialEnv",
+    "SequentialOptions",
     "SequentialVecEnv",
     "SubprocEnvBatch",
     "as_parallel_env",

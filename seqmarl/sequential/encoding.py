@@ -1,8 +1,10 @@
-"""The sequential observation and action encoding: the one place that knows the layout.
+"""The sequential observation encoding: the one place that builds sub-step observations.
 
 Every component that reads or writes a sequential observation (the wrapper, the joint policy,
-evaluation, the attention extractor, the distiller) goes through :class:`SequentialEncoder`;
-nobody re-derives offsets by hand.
+evaluation, the attention extractor, the distiller) goes through :class:`SequentialEncoder`
+(or its :class:`~seqmarl.sequential.layout.ObservationLayout`); nobody re-derives offsets by
+hand. The action rules (common action space, masks, slot codes) are
+:mod:`seqmarl.sequential.actions`.
 
 Flat layout of one observation (``float32``), in this order:
 
@@ -19,15 +21,17 @@ Flat layout of one observation (``float32``), in this order:
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
-ActionKind = Literal["discrete", "multidiscrete", "box"]
-ObservationMode = Literal["flat", "dict"]
+from seqmarl.sequential.actions import ActionRules, row_index
+from seqmarl.sequential.layout import ObservationLayout
+from seqmarl.sequential.options import ObservationMode, SequentialOptions
+from seqmarl.sequential.serialization import space_from_dict, space_to_dict
 
-#: Spaces that the sequential transformation cannot give one common per-agent action space.
+#: Observation spaces with a fixed-size flat encoding (also inside Dict/Tuple).
 _FLATTENABLE_OBSERVATIONS = (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
 
 
@@ -55,11 +59,11 @@ def _bounds(space: spaces.Space) -> tuple[np.ndarray, np.ndarray]:
 
 
 class SequentialEncoder:
-    """Encodes the sub-step observation of the sequential transformation and maps actions.
+    """Encodes the sub-step observations of the sequential transformation.
 
     One instance describes one multi-agent env (its agents and spaces) and is shared by the
     training wrapper, execution in the original env, evaluation and distillation, so that an
-    observation means the same thing everywhere.
+    observation means the same thing everywhere. Its :attr:`actions` are the env's action rules.
 
     .. code-block:: python
 
@@ -96,12 +100,15 @@ class SequentialEncoder:
         self.agents: tuple[str, ...] = tuple(possible_agents)
         self.n_agents = len(self.agents)
         self.agent_index: dict[str, int] = {agent: i for i, agent in enumerate(self.agents)}
-        self.share_actions = share_actions
+        self.share_actions = bool(share_actions)
         self.observation_mode: ObservationMode = observation_mode
         self.includes_state = state_space is not None
 
         self._init_observations(observation_spaces)
-        self._init_actions(action_spaces)
+        #: the action rules (common action space, masks, mapping, slot codes)
+        self.actions = ActionRules(self.agents, action_spaces)
+        #: ``acted`` flag + action code
+        self.slot_dim = 1 + self.actions.encoding_dim
         self._state_space = state_space
         state_low, state_high = (np.zeros(0), np.zeros(0))
         if state_space is not None:
@@ -114,15 +121,19 @@ class SequentialEncoder:
             "slots": self.n_agents * self.slot_dim if share_actions else 0,
             "state": state_low.size,
         }
-        self.layout: dict[str, slice] = {}
+        parts: dict[str, tuple[int, int]] = {}
         start = 0
         for name, size in sizes.items():
             if size > 0 or name == "observation":
-                self.layout[name] = slice(start, start + size)
+                parts[name] = (start, start + size)
                 start += size
+        self.observation_layout = ObservationLayout(self.n_agents, self.own_obs_dim, self.slot_dim, parts,
+                                                    observation_mode)  # fmt: skip
+        #: ``{part name: slice}`` of the flat observation
+        self.layout: dict[str, slice] = self.observation_layout.slices
         self.obs_dim = start
 
-        slot_low = np.concatenate([[0.0], self._action_encoding_low])
+        slot_low = np.concatenate([[0.0], self.actions.encoding_low])
         slot_high = np.ones(self.slot_dim)
         low = np.concatenate(
             [
@@ -151,32 +162,82 @@ class SequentialEncoder:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_parallel_env(cls, env: Any, include_state: bool = False, **kwargs: Any) -> SequentialEncoder:
+    def from_spaces(
+        cls,
+        possible_agents: Sequence[str],
+        observation_spaces: Mapping[str, spaces.Space],
+        action_spaces: Mapping[str, spaces.Space],
+        state_space: spaces.Space | None,
+        options: SequentialOptions,
+        env_name: str = "the env",
+    ) -> SequentialEncoder:
+        """The encoder of an env's spaces under ``options`` (``include_state`` needs ``state_space``).
+
+        :raises ValueError: ``include_state=True`` without a ``state_space``.
+        """
+        if options.include_state and state_space is None:
+            raise ValueError(
+                f"include_state=True but {env_name} has no `state_space`: use include_state=False or an env "
+                "that implements state()."
+            )
+        return cls(
+            possible_agents,
+            observation_spaces,
+            action_spaces,
+            state_space=state_space if options.include_state else None,
+            share_actions=options.share_actions,
+            observation_mode=options.observation_mode,
+        )
+
+    @classmethod
+    def from_parallel_env(
+        cls, env: Any, options: SequentialOptions | None = None, **keywords: Any
+    ) -> SequentialEncoder:
         """Build the encoder of a PettingZoo ``ParallelEnv`` from its spaces.
 
         :param env: the PettingZoo parallel env.
-        :param include_state: append the env's ``state()`` (needs ``env.state_space``).
-        :param kwargs: forwarded to :class:`SequentialEncoder`.
+        :param options: the sequential options (or their keywords: ``include_state=True``...).
         :return: the encoder.
         """
-        state_space = None
-        if include_state:
-            state_space = getattr(env, "state_space", None)
-            if state_space is None:
-                raise ValueError(
-                    f"include_state=True but {type(env).__name__} has no `state_space`: "
-                    "use include_state=False or an env that implements state()."
-                )
+        options = SequentialOptions.build(options, **keywords)
         agents = list(env.possible_agents)
-        return cls(
+        return cls.from_spaces(
             agents,
             {a: env.observation_space(a) for a in agents},
             {a: env.action_space(a) for a in agents},
-            state_space=state_space,
-            **kwargs,
+            getattr(env, "state_space", None),
+            options,
+            type(env).__name__,
         )
 
+    # ------------------------------------------------------------------ layout facts
+    @property
+    def action_space(self) -> spaces.Space:
+        """The learner's (common) action space."""
+        return self.actions.space
+
+    @property
+    def action_encoding_dim(self) -> int:
+        """Size of an action code in a slot (a slot is ``1 + action_encoding_dim``)."""
+        return self.actions.encoding_dim
+
+    @property
+    def component_offsets(self) -> np.ndarray:
+        """Where each action component's one-hot starts in a code or a mask, plus the end (discrete)."""
+        return self.actions.component_offsets
+
+    @property
+    def state_dim(self) -> int:
+        """Size of the flattened global state in an observation (0 without ``include_state``)."""
+        return self.observation_layout.state_dim
+
+    @property
+    def observation_spaces(self) -> dict[str, spaces.Space]:
+        """Each agent's observation space, as the PettingZoo env declares it."""
+        return self._observation_spaces
+
     def _init_observations(self, observation_spaces: Mapping[str, spaces.Space]) -> None:
+        self._observation_spaces = {a: observation_spaces[a] for a in self.agents if a in observation_spaces}
         self._own_spaces: dict[str, spaces.Space] = {}
         self._obs_has_mask: dict[str, bool] = {}
         lows, highs = [], []
@@ -213,76 +274,6 @@ class SequentialEncoder:
             low_pad[low.size :] = np.minimum(low_pad[low.size :], 0.0)
             high_pad[high.size :] = np.maximum(high_pad[high.size :], 0.0)
         self._own_low, self._own_high = low_pad, high_pad
-
-    def _init_actions(self, action_spaces: Mapping[str, spaces.Space]) -> None:
-        for agent in self.agents:
-            if agent not in action_spaces:
-                raise ValueError(f"No action space for agent {agent!r}.")
-        per_agent = [action_spaces[a] for a in self.agents]
-        kinds = set()
-        for agent, space in zip(self.agents, per_agent, strict=True):
-            if isinstance(space, spaces.Discrete):
-                kinds.add("discrete")
-            elif isinstance(space, spaces.MultiDiscrete) and space.nvec.ndim == 1:
-                kinds.add("multidiscrete")
-            elif isinstance(space, spaces.Box) and len(space.shape) == 1:
-                kinds.add("box")
-            else:
-                raise TypeError(
-                    f"Agent {agent!r} has an unsupported action space {space}. The sequential "
-                    "transformation supports Discrete, 1-D MultiDiscrete and 1-D Box actions; "
-                    "flatten Tuple/Dict/Graph or multi-dimensional actions with a PettingZoo wrapper."
-                )
-        if len(kinds) > 1:
-            raise ValueError(
-                f"The agents mix action space types ({sorted(kinds)}): one learner needs one common "
-                "action space. Give all agents Discrete, all MultiDiscrete or all Box actions "
-                "(e.g. discretize the Box agents)."
-            )
-        self.action_kind: ActionKind = kinds.pop()  # type: ignore[assignment]
-        self.agent_action_spaces = dict(zip(self.agents, per_agent, strict=True))
-        if self.action_kind == "box":
-            self._init_box_actions()
-        else:
-            self._init_discrete_actions()
-        self.slot_dim = 1 + self.action_encoding_dim
-
-    def _init_discrete_actions(self) -> None:
-        # Discrete is treated as a MultiDiscrete with one component: one code path for both.
-        nvecs, starts = {}, {}
-        for agent, space in self.agent_action_spaces.items():
-            if isinstance(space, spaces.Discrete):
-                nvecs[agent] = np.array([space.n], dtype=np.int64)
-                starts[agent] = np.array([space.start], dtype=np.int64)
-            else:
-                assert isinstance(space, spaces.MultiDiscrete)
-                nvecs[agent] = space.nvec.astype(np.int64)
-                starts[agent] = np.asarray(space.start, dtype=np.int64)
-        lengths = {len(v) for v in nvecs.values()}
-        if len(lengths) > 1:
-            raise ValueError(
-                "The agents' MultiDiscrete action spaces have different numbers of components "
-                f"({ {a: v.tolist() for a, v in nvecs.items()} }); pad them to the same length."
-            )
-        self._nvec = nvecs
-        self._action_start = starts
-        self.common_nvec = np.max(np.stack(list(nvecs.values())), axis=0)
-        self.component_offsets = np.concatenate([[0], np.cumsum(self.common_nvec)])
-        self.action_encoding_dim = int(self.common_nvec.sum())
-        self._action_encoding_low = np.zeros(self.action_encoding_dim)
-        self.action_space: spaces.Space = (
-            spaces.Discrete(int(self.common_nvec[0]))
-            if self.action_kind == "discrete"
-            else spaces.MultiDiscrete(self.common_nvec)
-        )
-
-    def _init_box_actions(self) -> None:
-        dims = {a: int(s.shape[0]) for a, s in self.agent_action_spaces.items() if s.shape is not None}
-        self._box_dims = dims
-        self.action_encoding_dim = max(dims.values())
-        self._action_encoding_low = -np.ones(self.action_encoding_dim)
-        # SB3 wants a symmetric [-1, 1] Box; each agent's slice is rescaled to its own bounds.
-        self.action_space = spaces.Box(-1.0, 1.0, (self.action_encoding_dim,), dtype=np.float32)
 
     # ------------------------------------------------------------------ observations
     def empty_slots(self) -> np.ndarray:
@@ -324,7 +315,7 @@ class SequentialEncoder:
         if info_mask is not None:
             info_mask = np.asarray(info_mask, dtype=bool)
             env_mask = info_mask if env_mask is None else env_mask & info_mask
-        return own, self.action_mask(agent, env_mask)
+        return own, self.actions.mask(self.agent_index[agent], env_mask)
 
     def flatten_state(self, state: Any) -> np.ndarray:
         """Flatten the env's global ``state()``."""
@@ -351,9 +342,12 @@ class SequentialEncoder:
         batch = own_obs.shape[:-1]
         out = np.zeros((*batch, self.obs_dim), dtype=np.float32)
         out[..., self.layout["observation"]] = own_obs
-        ids = out[..., self.layout["agent_id"]]
-        # ``ids`` is a view into ``out``: this writes the one-hot in place.
-        np.put_along_axis(ids, np.asarray(acting, dtype=np.int64)[..., None], 1.0, axis=-1)
+        acting = np.asarray(acting, dtype=np.int64)
+        first_id = self.layout["agent_id"].start
+        if out.ndim == 2:  # the common case, a batch of rows: one fancy write
+            out[row_index(len(out))[:, 0], first_id + acting] = 1.0
+        else:  # ``ids`` is a view into ``out``: this writes the one-hot in place.
+            np.put_along_axis(out[..., self.layout["agent_id"]], acting[..., None], 1.0, axis=-1)
         if self.share_actions:
             if slots is None:
                 raise ValueError("encode() needs the previous-action slots when share_actions=True.")
@@ -367,122 +361,73 @@ class SequentialEncoder:
         return {name: out[..., sl] for name, sl in self.layout.items()}
 
     def split(self, observation: Any) -> dict[str, Any]:
-        """Named views of flat observations (numpy arrays or torch tensors), by the layout.
+        """Named views of observations (numpy arrays or torch tensors): :meth:`ObservationLayout.split`."""
+        return self.observation_layout.split(observation)
 
-        ``"slots"`` is reshaped to ``(*batch, n_agents, slot_dim)``; column 0 of a slot is the
-        ``acted`` flag, the rest the action encoding.
+    # ------------------------------------------------------------------ description
+    def describe(self) -> dict[str, Any]:
+        """A JSON-serializable description: the agents, their spaces and the layout.
+
+        :meth:`from_description` rebuilds an equal encoder (a saved policy stores this, not a
+        pickled encoder).
         """
-        if isinstance(observation, Mapping):
-            parts = dict(observation)
-        else:
-            parts = {name: observation[..., sl] for name, sl in self.layout.items()}
-        if "slots" in parts:
-            slots = parts["slots"]
-            parts["slots"] = slots.reshape(*slots.shape[:-1], self.n_agents, self.slot_dim)
-        return parts
+        return {
+            "possible_agents": list(self.agents),
+            "observation_spaces": {a: space_to_dict(self.observation_spaces[a]) for a in self.agents},
+            "action_spaces": {a: space_to_dict(self.actions.agent_spaces[a]) for a in self.agents},
+            "state_space": None if self._state_space is None else space_to_dict(self._state_space),
+            "share_actions": self.share_actions,
+            "observation_mode": self.observation_mode,
+            "layout": self.observation_layout.to_dict(),
+        }
 
-    # ------------------------------------------------------------------ actions
-    def action_mask(self, agent: str, env_mask: np.ndarray | None = None) -> np.ndarray:
-        """Valid actions of ``agent`` in the common action space (the MaskablePPO format).
+    @classmethod
+    def from_description(cls, data: Mapping[str, Any]) -> SequentialEncoder:
+        """The encoder :meth:`describe` described.
 
-        :param agent: the acting agent.
-        :param env_mask: the env-provided mask in the agent's own action space, if any
-            (one flag per action; for MultiDiscrete the components' flags concatenated).
-        :return: boolean mask; for Box actions an empty array (nothing to mask).
+        :raises ValueError: if the rebuilt layout differs from the described one.
         """
-        if self.action_kind == "box":
-            return np.zeros(0, dtype=bool)
-        nvec = self._nvec[agent]
-        if env_mask is not None and env_mask.size != nvec.sum():
+        agents = list(data["possible_agents"])
+        state = data.get("state_space")
+        encoder = cls(
+            agents,
+            {a: space_from_dict(data["observation_spaces"][a]) for a in agents},
+            {a: space_from_dict(data["action_spaces"][a]) for a in agents},
+            state_space=None if state is None else space_from_dict(state),
+            share_actions=bool(data["share_actions"]),
+            observation_mode=data["observation_mode"],
+        )
+        if "layout" in data and ObservationLayout.from_dict(data["layout"]) != encoder.observation_layout:
             raise ValueError(
-                f"Agent {agent!r}'s action mask has {env_mask.size} entries but its action space "
-                f"has {int(nvec.sum())} actions."
+                "The described observation layout differs from the one this seqmarl builds from the same "
+                "spaces: the policy was saved by an incompatible seqmarl version."
             )
-        mask = np.zeros(self.action_encoding_dim, dtype=bool)
-        agent_offset = 0
-        for c, n in enumerate(nvec):
-            start = self.component_offsets[c]
-            component = np.ones(n, dtype=bool) if env_mask is None else env_mask[agent_offset : agent_offset + n]
-            if not component.any():
-                raise ValueError(
-                    f"The env's action mask of agent {agent!r} allows no action at all "
-                    f"(component {c}); an agent that is asked to act needs at least one valid action."
-                )
-            mask[start : start + n] = component
-            agent_offset += n
-        return mask
+        return encoder
 
-    def to_agent_action(self, agent: str, action: Any, mask: np.ndarray | None = None) -> Any:
-        """Map an action of the common space to the action ``agent`` executes.
+    def check_spaces(self, possible_agents: Sequence[str], observation_space: Any, action_space: Any,
+                     state_space: Any = None) -> None:  # fmt: skip
+        """Check that an env has the agents and spaces this encoder was built for.
 
-        Rule for algorithms that do not mask (documented, deterministic): a discrete choice that
-        is not valid for the agent (beyond its own action count, or forbidden by ``mask``) is
-        replaced by the ``choice mod k``-th valid action, where ``k`` is the number of valid
-        actions. Box actions keep the agent's first ``d`` components, rescaled from [-1, 1] to
-        the agent's bounds (components with infinite bounds pass through unscaled).
-
-        :param agent: the acting agent.
-        :param action: an element of :attr:`action_space`.
-        :param mask: the agent's mask from :meth:`action_mask` (default: every own action valid).
-        :raises ValueError: if ``action`` is not in the common action space.
-        :return: the action in the agent's own space.
+        :param possible_agents: the env's ``possible_agents``.
+        :param observation_space: ``agent -> space`` (the PettingZoo method, or a mapping's ``get``).
+        :param action_space: ``agent -> space``.
+        :param state_space: the env's ``state_space`` (checked when the encoder includes the state).
+        :raises ValueError: naming the first mismatch.
         """
-        action = self._validate_common_action(action)
-        space = self.agent_action_spaces[agent]
-        if self.action_kind == "box":
-            assert isinstance(space, spaces.Box)
-            d = self._box_dims[agent]
-            normalized = action[:d].astype(np.float64)
-            low, high = space.low.astype(np.float64), space.high.astype(np.float64)
-            finite = np.isfinite(low) & np.isfinite(high)
-            scaled = np.where(finite, low + (normalized + 1.0) * 0.5 * (high - low), normalized)
-            return np.clip(scaled, low, high).astype(space.dtype)
-        if mask is None:
-            mask = self.action_mask(agent)
-        choices = np.atleast_1d(action).astype(np.int64)
-        executed = np.empty(len(self._nvec[agent]), dtype=np.int64)
-        for c, n in enumerate(self._nvec[agent]):
-            start = self.component_offsets[c]
-            valid = np.flatnonzero(mask[start : start + n])
-            choice = int(choices[c])
-            executed[c] = choice if choice < n and mask[start + choice] else valid[choice % valid.size]
-        executed += self._action_start[agent]
-        if isinstance(space, spaces.Discrete):
-            return np.int64(executed[0])
-        return executed
-
-    def encode_action(self, agent: str, agent_action: Any) -> np.ndarray:
-        """Encoding of an executed agent action in its slot (without the ``acted`` flag)."""
-        encoding = np.zeros(self.action_encoding_dim, dtype=np.float32)
-        if self.action_kind == "box":
-            space = self.agent_action_spaces[agent]
-            assert isinstance(space, spaces.Box)
-            low, high = space.low.astype(np.float64), space.high.astype(np.float64)
-            value = np.asarray(agent_action, dtype=np.float64)
-            finite = np.isfinite(low) & np.isfinite(high) & (high > low)
-            safe_span = np.where(finite, high - low, 1.0)
-            normalized = np.where(finite, 2.0 * (value - low) / safe_span - 1.0, value)
-            encoding[: self._box_dims[agent]] = np.clip(normalized, -1.0, 1.0)
-            return encoding
-        index = np.atleast_1d(np.asarray(agent_action, dtype=np.int64)) - self._action_start[agent]
-        encoding[self.component_offsets[:-1] + index] = 1.0
-        return encoding
-
-    def _validate_common_action(self, action: Any) -> np.ndarray:
-        array = np.asarray(action)
-        if self.action_kind == "box":
-            ok = array.shape == self.action_space.shape and bool(np.all(np.isfinite(array)))
-            ok = ok and bool(np.all(array >= -1.0) and np.all(array <= 1.0))
-        else:
-            array = array.reshape(-1)
-            integral = bool(np.issubdtype(array.dtype, np.integer)) or (
-                bool(np.issubdtype(array.dtype, np.floating)) and bool(np.all(np.mod(array, 1) == 0))
-            )
-            ok = integral and array.size == len(self.common_nvec)
-            ok = ok and bool(np.all(array >= 0) and np.all(array < self.common_nvec))
-        if not ok:
+        if tuple(possible_agents) != self.agents:
             raise ValueError(
-                f"Action {action!r} is outside the sequential env's action space {self.action_space}. "
-                "Pass an element of env.action_space (SB3 algorithms do this already)."
+                f"The env's agents {list(possible_agents)} differ from the policy's {list(self.agents)}: "
+                "use the env the policy was trained on."
             )
-        return array.astype(np.float32) if self.action_kind == "box" else array.astype(np.int64)
+        for agent in self.agents:
+            for what, got, want in (
+                ("observation", observation_space(agent), self.observation_spaces[agent]),
+                ("action", action_space(agent), self.actions.agent_spaces[agent]),
+            ):
+                if got != want:
+                    raise ValueError(
+                        f"Agent {agent!r} has the {what} space {got} in this env, but the policy was trained "
+                        f"with {want}: use the env the policy was trained on."
+                    )
+        if self.includes_state and state_space is not None and state_space != self._state_space:
+            raise ValueError(f"The env's state_space {state_space} differs from the policy's {self._state_space}.")

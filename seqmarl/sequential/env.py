@@ -7,22 +7,12 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 from gymnasium.error import ResetNeeded
-from pettingzoo.utils.conversions import aec_to_parallel
-from pettingzoo.utils.env import AECEnv, ParallelEnv
+from pettingzoo.utils.env import ParallelEnv
 
-from seqmarl.sequential.encoding import ObservationMode, SequentialEncoder
-from seqmarl.sequential.round import (
-    Order,
-    Round,
-    TeamReward,
-    checked_team_reward,
-    draw_order,
-    ended_by_termination,
-    final_observation,
-    live_agents,
-    resolve_order,
-    resolve_team_reward,
-)
+from seqmarl.sequential.backends import LocalEnvBatch
+from seqmarl.sequential.encoding import SequentialEncoder
+from seqmarl.sequential.engine import RoundEngine
+from seqmarl.sequential.options import Order, SequentialOptions, TeamReward
 
 
 class EpisodeOverError(ResetNeeded, ValueError):
@@ -46,40 +36,11 @@ def transformed_gamma(gamma: float, n_agents: int) -> float:
     return float(gamma ** (1.0 / n_agents))
 
 
-def as_parallel_env(env: Any) -> ParallelEnv:
-    """Accept a PettingZoo ``ParallelEnv`` (returned as is) or ``AECEnv`` (converted).
-
-    :raises TypeError: for anything else, saying what to pass instead.
-    """
-    if isinstance(env, ParallelEnv):
-        return env
-    if isinstance(env, AECEnv):
-        return aec_to_parallel(env)
-    if isinstance(env, gym.Env):
-        raise TypeError(
-            f"{type(env).__name__} is a single-agent Gymnasium env; SequentialEnv wraps PettingZoo "
-            "multi-agent envs. Pass a pettingzoo ParallelEnv or AECEnv (e.g. `module.parallel_env()`)."
-        )
-    raise TypeError(
-        f"Expected a PettingZoo ParallelEnv or AECEnv, got {type(env).__name__}. "
-        "Most PettingZoo packages build one with `module.parallel_env(...)`."
-    )
-
-
-def new_parallel_env(env_fn: Any, seen: set[int]) -> ParallelEnv:
-    """Call a factory for one env copy; refuse an instance already built for another copy.
-
-    :param env_fn: factory returning a PettingZoo env.
-    :param seen: ids of the instances built so far for this vec env (updated).
-    """
-    env = as_parallel_env(env_fn())
-    if id(env) in seen:
-        raise ValueError(
-            "env_fn returned the same PettingZoo env instance twice; every copy needs its own "
-            "env. Pass a factory that builds a new one, e.g. `lambda: module.parallel_env()`."
-        )
-    seen.add(id(env))
-    return env
+def _row(observations: Any) -> Any:
+    """Row 0 of a batch of observations (flat array or dict of arrays)."""
+    if isinstance(observations, dict):
+        return {name: part[0] for name, part in observations.items()}
+    return observations[0]
 
 
 class SequentialEnv(gym.Env):
@@ -94,11 +55,13 @@ class SequentialEnv(gym.Env):
 
     .. code-block:: python
 
-        env = SequentialEnv(my_pettingzoo_parallel_env)
+        env = SequentialEnv(my_pettingzoo_parallel_env)          # or SequentialEnv(env, order="random")
         model = PPO("MlpPolicy", env, gamma=transformed_gamma(0.99, env.n_agents))
         model.learn(20_000)
 
     :param env: a PettingZoo ``ParallelEnv`` (or ``AECEnv``, converted with ``aec_to_parallel``).
+    :param options: the transformation's :class:`~seqmarl.SequentialOptions`; or give them as
+        keywords (below), not both.
     :param order: acting order of a round: ``"fixed"`` (``possible_agents`` order), ``"random"``
         (a new seeded permutation every round) or ``callable(live_agents, rng) -> order``.
     :param team_reward: ``"mean"`` over the agents in the step's reward dict, ``"sum"``, or
@@ -112,31 +75,42 @@ class SequentialEnv(gym.Env):
     def __init__(
         self,
         env: Any,
-        order: Order = "fixed",
-        team_reward: TeamReward = "mean",
-        include_state: bool = False,
-        observation_mode: ObservationMode = "flat",
-        share_actions: bool = True,
+        options: SequentialOptions | None = None,
+        *,
+        order: Order | None = None,
+        team_reward: TeamReward | None = None,
+        include_state: bool | None = None,
+        observation_mode: str | None = None,
+        share_actions: bool | None = None,
     ) -> None:
         super().__init__()
-        self.parallel_env = as_parallel_env(env)
-        self.encoder = SequentialEncoder.from_parallel_env(
-            self.parallel_env,
-            include_state=include_state,
-            share_actions=share_actions,
-            observation_mode=observation_mode,
-        )
-        self.order = order
-        self._order_fn = resolve_order(order)
-        self.team_reward = team_reward
-        self._team_reward_fn = resolve_team_reward(team_reward)
+        keywords = {
+            "order": order,
+            "team_reward": team_reward,
+            "include_state": include_state,
+            "observation_mode": observation_mode,
+            "share_actions": share_actions,
+        }
+        self.options = SequentialOptions.build(options, **{k: v for k, v in keywords.items() if v is not None})
+        batch = LocalEnvBatch.of(env)
+        self.parallel_env: ParallelEnv = batch.envs[0]
+        self._engine = RoundEngine(batch, self.options)
+        self.encoder: SequentialEncoder = self._engine.encoder
         self.observation_space = self.encoder.observation_space
         self.action_space = self.encoder.action_space
         self.metadata = dict(getattr(self.parallel_env, "metadata", {}) or {})
         self.render_mode = getattr(self.parallel_env, "render_mode", None)
-        #: Real env steps taken over this wrapper's lifetime (sub-steps are ``n`` times more).
-        self.real_steps = 0
-        self._round: Round | None = None
+        self._running = False
+
+    @property
+    def order(self) -> Order:
+        """The acting-order option."""
+        return self.options.order
+
+    @property
+    def team_reward(self) -> TeamReward:
+        """The team-reward option."""
+        return self.options.team_reward
 
     @property
     def n_agents(self) -> int:
@@ -144,58 +118,37 @@ class SequentialEnv(gym.Env):
         return self.encoder.n_agents
 
     @property
+    def real_steps(self) -> int:
+        """Real env steps taken over this wrapper's lifetime (sub-steps are ``n`` times more)."""
+        return int(self._engine.real_steps[0])
+
+    @property
     def acting_agent(self) -> str | None:
         """The agent whose action the next ``step()`` sets (``None`` once the episode is over)."""
-        return None if self._round is None else self._round.acting_agent
+        return self._engine.rounds.acting_agents()[0] if self._running else None
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
         super().reset(seed=seed)  # seeds self.np_random, which draws random orders
-        observations, infos = self.parallel_env.reset(seed=seed, options=options)
-        live = live_agents(self.encoder.agents, self.parallel_env.agents)
-        if not live:
-            raise ValueError("The PettingZoo env has no live agents right after reset().")
-        self._round = self._new_round(live, observations, infos)
-        return self._round.observation(), {
-            "acting_agent": self._round.acting_agent,
-            "pettingzoo_infos": infos,
-        }
+        self._engine.rngs[0] = self.np_random
+        self._running = False
+        info = self._engine.reset([0], [seed], [options])[0]
+        self._running = True
+        return _row(self._engine.observe()), info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        if self._round is None:
+        if not self._running:
             raise EpisodeOverError(
                 "step() was called before reset() or after the episode ended: call env.reset() first "
                 "(SB3's VecEnvs do this automatically)."
             )
-        current = self._round
-        current.act(action)
-        if not current.complete:
-            return current.observation(), 0.0, False, False, {"acting_agent": current.acting_agent}
-
-        observations, rewards, terminations, truncations, infos = self.parallel_env.step(current.joint_action)
-        self.real_steps += 1
-        reward = checked_team_reward(self._team_reward_fn, rewards, self.real_steps)
-        info: dict[str, Any] = {
-            "round_end": True,
-            "joint_action": current.joint_action,
-            "agent_rewards": dict(rewards),
-            "pettingzoo_infos": infos,
-        }
-        live = live_agents(self.encoder.agents, self.parallel_env.agents, terminations, truncations)
-        if live:
-            self._round = self._new_round(live, observations, infos)
-            info["acting_agent"] = self._round.acting_agent
-            return self._round.observation(), reward, False, False, info
-
-        # Episode over. "terminated" only if every agent that ended now was terminated; an
-        # episode cut short by a time limit is "truncated", so SB3 bootstraps its value.
-        ended = current.order
-        terminated = ended_by_termination(ended, terminations)
-        self._round = None
-        info["acting_agent"] = None
-        state = self.parallel_env.state() if self.encoder.includes_state else None
-        final = final_observation(self.encoder, ended[0], observations, state)
-        return final, reward, terminated, not terminated, info
+        outcome = self._engine.step(np.asarray(action)[None])
+        reward, info = float(outcome.rewards[0]), outcome.infos[0]
+        if outcome.ended:
+            self._running = False
+            terminated = outcome.terminated[0]
+            return outcome.final_observations[0], reward, terminated, not terminated, info
+        return _row(self._engine.observe()), reward, False, False, info
 
     def action_masks(self) -> np.ndarray:
         """Valid actions of the acting agent (the method sb3-contrib's MaskablePPO looks for).
@@ -203,17 +156,12 @@ class SequentialEnv(gym.Env):
         Merges the agent's own action count with any env mask (an ``"action_mask"`` in a dict
         observation or in the agent's infos). Once the episode is over, every action is valid.
         """
-        if self._round is None:
+        if not self._running:
             return np.ones(self.encoder.action_encoding_dim, dtype=bool)
-        return self._round.action_mask().copy()
+        return self._engine.rounds.action_masks()[0]
 
     def render(self) -> Any:
         return self.parallel_env.render()
 
     def close(self) -> None:
         self.parallel_env.close()
-
-    # ------------------------------------------------------------------ helpers
-    def _new_round(self, live: list[str], observations: dict, infos: dict) -> Round:
-        state = self.parallel_env.state() if self.encoder.includes_state else None
-        return Round(self.encoder, draw_order(self._order_fn, live, self.np_random), observations, infos, state)

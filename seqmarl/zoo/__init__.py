@@ -4,9 +4,8 @@ from seqmarl.zoo.hyperparams import (
     ALGOS,
     ExperimentConfig,
     get_hyperparams,
-    import_object,
-    inject_encoder,
+    inject_layout,
     load_config,
 )
 
-__all__ = ["ALGOS", "ExperimentConfig", "get_hyperparams", "import_object", "inject_encoder", "load_config"]
+__all__ = ["ALGOS", "ExperimentConfig", "get_hyperparams", "inject_layout", "load_config"]

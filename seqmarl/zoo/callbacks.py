@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, cast
 
@@ -10,8 +10,10 @@ import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
-from seqmarl.envs.matrix_game import MatrixGame
-from seqmarl.joint import JointPolicy, evaluate_joint
+from seqmarl.evaluation import ExactlyScorable, evaluate_joint, exact_score
+from seqmarl.files import atomic_path
+from seqmarl.joint import JointPolicy
+from seqmarl.sequential.options import SequentialOptions
 
 EVALUATIONS_FILE = "evaluations.npz"
 """Name of the evaluations file in a run folder (SB3's ``EvalCallback`` name)."""
@@ -19,16 +21,22 @@ EVALUATIONS_FILE = "evaluations.npz"
 EpisodeResults = tuple[list[float], list[int]]
 """Per-episode team returns and lengths, as ``evaluate_joint(..., return_episode_rewards=True)`` gives."""
 
+Options = SequentialOptions | Mapping[str, Any] | None
 
-def matrix_score(model: BaseAlgorithm, game: MatrixGame, wrapper_kwargs: dict[str, Any] | None = None) -> float:
-    """Exact score of the model's greedy joint policy on a matrix game (the sum over its tasks).
 
-    :param model: a model trained on ``SequentialEnv(game)`` (or a copy of it).
-    :param game: the matrix game (only its exact analysis is used).
-    :param wrapper_kwargs: the ``SequentialEnv`` options used in training.
+def matrix_score(model: BaseAlgorithm | JointPolicy, game: ExactlyScorable, options: Options = None) -> float:
+    """Exact score of the model's greedy joint policy on an env that scores one exactly.
+
+    :param model: a model trained on ``SequentialEnv(game)`` (or a copy of it), or its JointPolicy.
+    :param game: an :class:`~seqmarl.evaluation.ExactlyScorable` env, e.g. a matrix game (the sum
+        over its tasks).
+    :param options: the options used in training (when ``model`` is not a ``JointPolicy``).
     """
-    policy = JointPolicy(model, game, **(wrapper_kwargs or {}))
-    return float(game.score_deterministic(lambda obs: policy.predict(obs, deterministic=True)).sum())
+    policy = model if isinstance(model, JointPolicy) else JointPolicy(model, game, options)
+    score = exact_score(policy, game)
+    if score is None:
+        raise TypeError(f"{type(game).__name__} cannot score a joint policy exactly (no exact_score method).")
+    return score
 
 
 def real_env_steps(callback: BaseCallback) -> int:
@@ -37,42 +45,66 @@ def real_env_steps(callback: BaseCallback) -> int:
     return int(sum(callback.training_env.get_attr("real_steps")))
 
 
-class MatrixScoreCallback(BaseCallback):
-    """Scores the greedy joint policy exactly on a :class:`~seqmarl.envs.MatrixGame` during training.
+class EvalSchedule:
+    """When to evaluate: every ``eval_freq`` real env steps from the start of training.
 
-    The score is the sum over tasks of the exact return of the greedy joint policy (the paper's
+    :param eval_freq: real env steps between evaluations (``<= 0``: never, but the final one).
+    """
+
+    def __init__(self, eval_freq: int) -> None:
+        self.eval_freq = eval_freq
+        self._next = 0
+
+    def start(self, real_steps: int) -> None:
+        """Training starts at ``real_steps``: the first evaluation is due at once."""
+        self._next = real_steps
+
+    def due(self, real_steps: int) -> bool:
+        """Whether an evaluation is due at ``real_steps`` (then the next one is scheduled)."""
+        if self.eval_freq <= 0 or real_steps < self._next:
+            return False
+        self._next = real_steps + self.eval_freq
+        return True
+
+
+class MatrixScoreCallback(BaseCallback):
+    """Scores the greedy joint policy exactly during training, on an env that can (a matrix game).
+
+    The score is the env's exact score of the greedy joint policy (for a
+    :class:`~seqmarl.envs.MatrixGame`, the sum over tasks of its exact return: the paper's
     Figure 1 plots this sum; 100 is optimal on the multi-task game). Scores are recorded every
     ``eval_freq`` real env steps in :attr:`history` as ``(real_steps, score)`` and logged as
     ``eval/matrix_score``.
 
-    :param game: a matrix game like the training env's (only its exact analysis is used).
+    :param game: an :class:`~seqmarl.evaluation.ExactlyScorable` env like the training env's.
     :param eval_freq: real env steps between two scores.
-    :param wrapper_kwargs: the ``SequentialEnv`` options used in training.
+    :param options: the :class:`~seqmarl.SequentialOptions` used in training (or a dict of them).
     :param stop_at_optimum: stop training once the optimum is reached.
     """
 
     def __init__(
         self,
-        game: MatrixGame,
+        game: ExactlyScorable,
         eval_freq: int = 500,
-        wrapper_kwargs: dict[str, Any] | None = None,
+        options: Options = None,
         stop_at_optimum: bool = False,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
         if eval_freq < 1:
             raise ValueError(f"eval_freq must be a positive number of real env steps, got {eval_freq}.")
+        if not isinstance(game, ExactlyScorable):
+            raise TypeError(f"{type(game).__name__} cannot score a joint policy exactly (no exact_score method).")
         self.game = game
-        self.eval_freq = eval_freq
-        self.wrapper_kwargs = wrapper_kwargs or {}
+        self.options = SequentialOptions.build(options)
         self.stop_at_optimum = stop_at_optimum
-        self.optimum = float(game.optimal_task_values().sum())
+        self.optimum = float(game.exact_optimum())
         self.history: list[tuple[int, float]] = []
-        self._next_eval = 0
+        self._schedule = EvalSchedule(eval_freq)
 
     def score(self) -> float:
         """Exact greedy score of the model now."""
-        return matrix_score(self.model, self.game, self.wrapper_kwargs)
+        return matrix_score(self.model, self.game, self.options)
 
     @property
     def first_optimal_step(self) -> int | None:
@@ -83,13 +115,12 @@ class MatrixScoreCallback(BaseCallback):
         return None
 
     def _on_training_start(self) -> None:
-        self._next_eval = real_env_steps(self)
+        self._schedule.start(real_env_steps(self))
 
     def _on_step(self) -> bool:
         steps = real_env_steps(self)
-        if steps < self._next_eval:
+        if not self._schedule.due(steps):
             return True
-        self._next_eval = steps + self.eval_freq
         value = self.score()
         self.history.append((steps, value))
         self.logger.record("eval/matrix_score", value)
@@ -149,20 +180,21 @@ class TeamEvalCallback(BaseCallback):
 
     Every ``eval_freq`` real env steps (and on the final model) the greedy joint policy plays
     ``n_eval_episodes`` episodes in a fresh env from ``env_fn`` (:func:`~seqmarl.evaluate_joint`,
-    episode ``i`` seeded ``seed + i``, so evaluations are comparable); on a
-    :class:`~seqmarl.envs.MatrixGame` its exact greedy score is computed too. The **score** of an
-    evaluation, used for the best model and by optuna, is the exact matrix score on matrix games
-    and the mean team return otherwise.
+    episode ``i`` seeded ``seed + i``, so evaluations are comparable); on an env that scores a
+    joint policy exactly (:class:`~seqmarl.evaluation.ExactlyScorable`, e.g. a matrix game) its
+    exact greedy score is computed too. The **score** of an evaluation, used for the best model
+    and by optuna, is that exact score where there is one and the mean team return otherwise.
 
     Results go to the logger (``eval/mean_team_return``, ``eval/matrix_score``), to
     ``log_path/evaluations.npz`` in SB3's format (``timesteps``, ``results``, ``ep_lengths``) plus
-    ``real_steps`` and ``matrix_scores``, and the best model to ``best_model_save_path/best_model.zip``.
+    ``real_steps`` and ``matrix_scores``, and the best model (a :meth:`JointPolicy.save` zip) to
+    ``best_model_save_path/best_model.zip``.
 
     :param env_fn: builds a new PettingZoo env like the training env's.
     :param eval_freq: real env steps between evaluations (``<= 0``: only the final one).
     :param n_eval_episodes: episodes per evaluation.
     :param seed: seed of the first evaluation episode.
-    :param wrapper_kwargs: the ``SequentialEnv`` options used in training.
+    :param options: the :class:`~seqmarl.SequentialOptions` used in training (or a dict of them).
     :param deterministic: greedy (default) or stochastic joint actions.
     :param log_path: folder of ``evaluations.npz`` (``None``: not written).
     :param best_model_save_path: folder of ``best_model.zip`` (``None``: not saved).
@@ -174,7 +206,7 @@ class TeamEvalCallback(BaseCallback):
         eval_freq: int = 1000,
         n_eval_episodes: int = 10,
         seed: int | None = 0,
-        wrapper_kwargs: dict[str, Any] | None = None,
+        options: Options = None,
         deterministic: bool = True,
         log_path: str | Path | None = None,
         best_model_save_path: str | Path | None = None,
@@ -187,13 +219,13 @@ class TeamEvalCallback(BaseCallback):
         self.eval_freq = eval_freq
         self.n_eval_episodes = n_eval_episodes
         self.seed = seed
-        self.wrapper_kwargs = wrapper_kwargs or {}
+        self.options = SequentialOptions.build(options)
         self.deterministic = deterministic
         self.log_path = None if log_path is None else Path(log_path)
         self.best_model_save_path = None if best_model_save_path is None else Path(best_model_save_path)
         self.env = env_fn()
-        self.game = self.env if isinstance(self.env, MatrixGame) else None
-        self.optimum = None if self.game is None else float(self.game.optimal_task_values().sum())
+        self.exact = isinstance(self.env, ExactlyScorable)
+        self.optimum = float(self.env.exact_optimum()) if self.exact else None
         self.timesteps: list[int] = []
         self.real_steps: list[int] = []
         self.results: list[list[float]] = []
@@ -202,7 +234,8 @@ class TeamEvalCallback(BaseCallback):
         self.scores: list[float] = []
         self.best_score = -np.inf
         self.real_steps_at_end = 0
-        self._next_eval = 0
+        self._schedule = EvalSchedule(eval_freq)
+        self._policy: JointPolicy | None = None
 
     @property
     def last_score(self) -> float:
@@ -211,20 +244,19 @@ class TeamEvalCallback(BaseCallback):
 
     @property
     def first_optimal_real_step(self) -> int | None:
-        """Real env steps at the first evaluation that reached a matrix game's optimum (else ``None``)."""
+        """Real env steps at the first evaluation that reached the exact optimum (else ``None``)."""
         for steps, value in zip(self.real_steps, self.matrix_scores, strict=False):
             if self.optimum is not None and np.isclose(value, self.optimum):
                 return steps
         return None
 
     def _on_training_start(self) -> None:
-        self._next_eval = real_env_steps(self)
+        self._schedule.start(real_env_steps(self))
 
     def _on_step(self) -> bool:
         steps = real_env_steps(self)
-        if self.eval_freq <= 0 or steps < self._next_eval:
+        if not self._schedule.due(steps):
             return True
-        self._next_eval = steps + self.eval_freq
         self.evaluate(steps)
         return self._continue_training()
 
@@ -242,16 +274,18 @@ class TeamEvalCallback(BaseCallback):
 
     def evaluate(self, real_steps: int) -> float:
         """Evaluate the model now, record and save the results; :return: the score."""
+        if self._policy is None or self._policy.model is not self.model:
+            self._policy = JointPolicy(self.model, self.env, self.options)
+        policy = self._policy
         returns, lengths = cast(
             EpisodeResults,
             evaluate_joint(
-                self.model,
+                policy,
                 self.env,
                 n_eval_episodes=self.n_eval_episodes,
                 deterministic=self.deterministic,
                 seed=self.seed,
                 return_episode_rewards=True,
-                **self.wrapper_kwargs,
             ),
         )
         mean_return = float(np.mean(returns))
@@ -262,28 +296,34 @@ class TeamEvalCallback(BaseCallback):
         score = mean_return
         self.logger.record("eval/mean_team_return", mean_return)
         self.logger.record("eval/real_steps", real_steps)
-        if self.game is not None:
-            score = matrix_score(self.model, self.game, self.wrapper_kwargs)
+        exact = exact_score(policy, self.env)
+        if exact is not None:
+            score = exact
             self.matrix_scores.append(score)
             self.logger.record("eval/matrix_score", score)
         self.scores.append(score)
         if self.verbose:
             print(f"eval at {real_steps} real steps: team return {mean_return:.3f}, score {score:.3f}")
         if self.log_path is not None:
-            self.log_path.mkdir(parents=True, exist_ok=True)
-            arrays: dict[str, Any] = {
-                "timesteps": np.array(self.timesteps),
-                "real_steps": np.array(self.real_steps),
-                "results": np.array(self.results),
-                "ep_lengths": np.array(self.ep_lengths),
-            }
-            if self.game is not None:
-                arrays["matrix_scores"] = np.array(self.matrix_scores)
-            np.savez(self.log_path / EVALUATIONS_FILE, **arrays)
+            self._write_evaluations()
         if score > self.best_score:
             self.best_score = score
             if self.best_model_save_path is not None:
                 self.best_model_save_path.mkdir(parents=True, exist_ok=True)
-                self.model.save(self.best_model_save_path / "best_model.zip")
+                policy.save(self.best_model_save_path / "best_model.zip")
         self.logger.dump(self.num_timesteps)
         return score
+
+    def _write_evaluations(self) -> None:
+        assert self.log_path is not None
+        self.log_path.mkdir(parents=True, exist_ok=True)
+        arrays: dict[str, Any] = {
+            "timesteps": np.array(self.timesteps),
+            "real_steps": np.array(self.real_steps),
+            "results": np.array(self.results),
+            "ep_lengths": np.array(self.ep_lengths),
+        }
+        if self.exact:
+            arrays["matrix_scores"] = np.array(self.matrix_scores)
+        with atomic_path(self.log_path / EVALUATIONS_FILE) as tmp, open(tmp, "wb") as handle:
+            np.savez(handle, **arrays)

@@ -6,8 +6,9 @@ runs here, so a trial trains exactly what ``seqmarl train`` with the trial's set
 Run folders are ``<log_folder>/<algo>/<env>_<N>/`` and hold:
 
 ===================== ==================================================================
-``<env>.zip``         the final model (``model.save``)
-``best_model.zip``    the model at its best evaluation (with ``--eval-freq`` > 0)
+``<env>.zip``         the final model with its options (:meth:`JointPolicy.save`: an SB3 zip
+                      that ``JointPolicy.load`` restores with its acting order and encoding)
+``best_model.zip``    the same, at the model's best evaluation (with ``--eval-freq`` > 0)
 ``evaluations.npz``   ``timesteps``, ``real_steps``, ``results``, ``ep_lengths`` (and
                       ``matrix_scores`` for matrix games), like SB3's ``EvalCallback``
 ``config.yml``        the merged YAML entry the run used (``env_kwargs`` included)
@@ -34,20 +35,16 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
-from seqmarl.envs import MatrixGame, make
-from seqmarl.joint import evaluate_joint
-from seqmarl.sequential.env import as_parallel_env
+from seqmarl.envs import make
+from seqmarl.evaluation import ExactlyScorable, evaluate_joint, exact_score
+from seqmarl.files import atomic_path
+from seqmarl.joint import JointPolicy
+from seqmarl.sequential.options import SequentialOptions
+from seqmarl.sequential.parallel import as_parallel_env
+from seqmarl.sequential.serialization import import_object
 from seqmarl.sequential.vec_env import make_sequential_vec_env
-from seqmarl.zoo.callbacks import TeamEvalCallback, matrix_score
-from seqmarl.zoo.hyperparams import (
-    WRAPPER_KEYS,
-    ExperimentConfig,
-    MissingEntryError,
-    import_object,
-    inject_encoder,
-    load_config,
-    load_entry,
-)
+from seqmarl.zoo.callbacks import TeamEvalCallback
+from seqmarl.zoo.hyperparams import ExperimentConfig, MissingEntryError, inject_layout, load_config, load_entry
 
 VecEnvClass = type[DummyVecEnv] | type[SubprocVecEnv] | None
 VEC_ENVS: dict[str, VecEnvClass] = {"sequential": None, "dummy": DummyVecEnv, "subproc": SubprocVecEnv}
@@ -78,6 +75,12 @@ def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None) -> Any:
         raise UsageError(f"Cannot build env {env_id!r} with env_kwargs {env_kwargs}: {exc}") from exc
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
+
+
+def write_text(path: Path, text: str) -> None:
+    """Write a text file of a run folder atomically (never a partial file)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
 
 
 def safe_env_name(env_id: str) -> str:
@@ -144,7 +147,7 @@ def build_vec_env(
         n_envs=config.n_envs,
         seed=seed,
         vec_env_cls=VEC_ENVS[vec_env],
-        wrapper_kwargs=config.wrapper_kwargs,
+        options=config.options,
         vec_env_kwargs=vec_env_kwargs,
     )
 
@@ -153,7 +156,7 @@ def build_model(
     config: ExperimentConfig, vec_env: VecEnv, seed: int | None, device: str, verbose: int
 ) -> BaseAlgorithm:
     """The algorithm of a config on ``vec_env`` (the env's encoder is given to extractors that take one)."""
-    model_kwargs = inject_encoder(config.model_kwargs, vec_env.get_attr("encoder")[0])
+    model_kwargs = inject_layout(config.model_kwargs, vec_env.get_attr("encoder")[0])
     try:
         return config.algo_class(env=vec_env, seed=seed, device=device, verbose=verbose, **model_kwargs)
     except (ValueError, TypeError, AssertionError) as exc:
@@ -161,9 +164,9 @@ def build_model(
         raise UsageError(f"{config.algo_class.__name__} refused the settings of {config.env_id!r}: {exc}") from exc
 
 
-def wrapper_kwargs_of(raw_config: dict[str, Any]) -> dict[str, Any]:
-    """The ``SequentialEnv`` options of a saved ``config.yml``."""
-    return {key: raw_config[key] for key in WRAPPER_KEYS if key in raw_config}
+def options_of(raw_config: dict[str, Any]) -> SequentialOptions:
+    """The :class:`~seqmarl.SequentialOptions` of a saved ``config.yml``."""
+    return SequentialOptions.from_dict({key: raw_config[key] for key in SequentialOptions.keys() if key in raw_config})
 
 
 @dataclass
@@ -286,14 +289,14 @@ def run_training(
         model.set_logger(configure(str(run.path), formats))
         saved = copy.deepcopy(config.raw)
         saved["env_kwargs"] = merged_env_kwargs
-        (run.path / "config.yml").write_text(yaml.safe_dump(saved, sort_keys=True))
+        write_text(run.path / "config.yml", yaml.safe_dump(saved, sort_keys=True))
 
     evaluation = eval_callback_cls(
         env_fn,
         eval_freq=eval_freq,
         n_eval_episodes=eval_episodes,
         seed=seed,
-        wrapper_kwargs=config.wrapper_kwargs,
+        options=config.options,
         log_path=None if run is None else run.path,
         best_model_save_path=None if run is None else run.path,
         **(eval_callback_kwargs or {}),
@@ -310,7 +313,8 @@ def run_training(
     wall = time.perf_counter() - start
 
     game = env_fn()
-    mean, std = evaluate_joint(model, game, n_eval_episodes=eval_episodes, seed=seed, **config.wrapper_kwargs)
+    policy = JointPolicy(model, game, config.options)
+    mean, std = evaluate_joint(policy, game, n_eval_episodes=eval_episodes, seed=seed)
     summary: dict[str, Any] = {
         "algo": algo,
         "env": env_id,
@@ -323,11 +327,11 @@ def run_training(
         "best_eval_score": evaluation.best_score,
         "wall_time_s": round(wall, 2),
     }
-    if isinstance(game, MatrixGame):
-        summary["matrix_score"] = matrix_score(model, game, config.wrapper_kwargs)
-        summary["matrix_optimum"] = float(game.optimal_task_values().sum())
+    if isinstance(game, ExactlyScorable):
+        summary["matrix_score"] = exact_score(policy, game)
+        summary["matrix_optimum"] = float(game.exact_optimum())
         summary["first_optimal_real_step"] = evaluation.first_optimal_real_step
     if run is not None:
-        model.save(run.model_path)
-        (run.path / "summary.json").write_text(json.dumps(summary, indent=2))
+        policy.save(run.model_path)
+        write_text(run.path / "summary.json", json.dumps(summary, indent=2))
     return TrainingResult(model, summary, evaluation)

@@ -8,20 +8,20 @@ Keys are SB3 constructor arguments, plus:
 ``env_kwargs``         keyword arguments of the env factory;
 ``marl_gamma``         the multi-agent discount; becomes ``gamma = marl_gamma ** (1/n_agents)``;
 ``order``, ``team_reward``, ``include_state``, ``observation_mode``, ``share_actions``
-                       :class:`~seqmarl.SequentialEnv` options;
+                       the :class:`~seqmarl.SequentialOptions` (a callable order or team
+                       reward by import path, ``package.module:function``);
 ``callbacks``          a list of ``{dotted.path.Callback: {kwargs}}`` (or plain dotted paths).
 
 Schedules are written ``lin_3e-4`` (linear from 3e-4 to 0). Classes and functions (keys ending
 in ``_class`` or ``_fn``, at the top level, e.g. ``rollout_buffer_class``, or inside
 ``policy_kwargs``) are dotted import paths, e.g. ``activation_fn: torch.nn.ReLU``: strings are
-imported, never evaluated. An extractor or policy that takes an ``encoder`` argument gets the
-env's encoder when the model is built (see :func:`inject_encoder`).
+imported, never evaluated. An extractor that takes a ``layout`` argument gets the env's
+observation layout when the model is built (see :func:`inject_layout`).
 """
 
 from __future__ import annotations
 
 import copy
-import importlib
 import inspect
 import os
 import sys
@@ -38,6 +38,8 @@ from stable_baselines3.common.utils import LinearSchedule
 
 from seqmarl.algos.regularized_ppo import RegularizedPPO
 from seqmarl.sequential.env import transformed_gamma
+from seqmarl.sequential.options import SequentialOptions
+from seqmarl.sequential.serialization import import_object
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {
     "a2c": A2C,
@@ -48,8 +50,7 @@ ALGOS: dict[str, type[BaseAlgorithm]] = {
     "qrdqn": QRDQN,
 }
 
-WRAPPER_KEYS = ("order", "team_reward", "include_state", "observation_mode", "share_actions")
-SEQMARL_KEYS = ("n_timesteps", "n_envs", "env_kwargs", "marl_gamma", "callbacks", *WRAPPER_KEYS)
+SEQMARL_KEYS = ("n_timesteps", "n_envs", "env_kwargs", "marl_gamma", "callbacks", *SequentialOptions.keys())
 
 
 class MissingEntryError(ValueError):
@@ -89,7 +90,7 @@ class ExperimentConfig:
     :param n_timesteps: SB3 timesteps (sub-steps).
     :param n_envs: number of env copies.
     :param env_kwargs: keyword arguments of the env factory.
-    :param wrapper_kwargs: :class:`~seqmarl.SequentialEnv` options.
+    :param options: the :class:`~seqmarl.SequentialOptions` of the entry.
     :param callbacks: instantiated training callbacks.
     :param raw: the merged YAML entry as written (for logging it next to the run).
     """
@@ -101,30 +102,9 @@ class ExperimentConfig:
     n_timesteps: int
     n_envs: int = 1
     env_kwargs: dict[str, Any] = field(default_factory=dict)
-    wrapper_kwargs: dict[str, Any] = field(default_factory=dict)
+    options: SequentialOptions = field(default_factory=SequentialOptions)
     callbacks: list[BaseCallback] = field(default_factory=list)
     raw: dict[str, Any] = field(default_factory=dict)
-
-
-def import_object(path: str) -> Any:
-    """Import ``package.module.attr`` (or ``package.module:attr``) without evaluating anything."""
-    if not isinstance(path, str) or not path:
-        raise TypeError(f"Expected a dotted import path, got {path!r}.")
-    module_name, sep, attr = path.partition(":")
-    if not sep:
-        module_name, _, attr = path.rpartition(".")
-    if not module_name or not attr:
-        raise ValueError(f"{path!r} is not a dotted import path like 'torch.nn.ReLU'.")
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise ValueError(f"Cannot import module {module_name!r} of {path!r}: {exc}") from exc
-    obj = module
-    for part in attr.split("."):
-        if not hasattr(obj, part):
-            raise ValueError(f"Module {module_name!r} has no attribute {attr!r} (from {path!r}).")
-        obj = getattr(obj, part)
-    return obj
 
 
 def parse_schedule(value: Any) -> Any:
@@ -228,7 +208,7 @@ def load_config(
     n_timesteps = int(float(entry.pop("n_timesteps", 100_000)))
     n_envs = int(entry.pop("n_envs", 1))
     env_kwargs = dict(entry.pop("env_kwargs", None) or {})
-    wrapper_kwargs = {key: entry.pop(key) for key in WRAPPER_KEYS if key in entry}
+    options = SequentialOptions.from_dict({key: entry.pop(key) for key in SequentialOptions.keys() if key in entry})
     callbacks = _build_callbacks(list(entry.pop("callbacks", None) or []))
     if "marl_gamma" in entry:
         if "gamma" in entry:
@@ -266,28 +246,38 @@ def load_config(
         n_timesteps=n_timesteps,
         n_envs=n_envs,
         env_kwargs=env_kwargs,
-        wrapper_kwargs=wrapper_kwargs,
+        options=options,
         callbacks=callbacks,
         raw=raw,
     )
 
 
-def inject_encoder(model_kwargs: dict[str, Any], encoder: Any) -> dict[str, Any]:
-    """Give ``features_extractor_kwargs["encoder"]`` the env's encoder when the extractor takes one.
+def inject_layout(model_kwargs: dict[str, Any], encoder: Any) -> dict[str, Any]:
+    """Give the features extractor the env's observation layout, when it takes one.
 
-    YAML cannot hold the encoder object (it is built from the env), so configs name only the
-    extractor class; this fills in the single source of the observation layout.
+    YAML cannot hold the layout (it is built from the env), so configs name only the extractor
+    class; this fills in ``features_extractor_kwargs["layout"]`` (the encoder's
+    ``observation_layout.to_dict()``), or ``["encoder"]`` for extractors that take only that.
 
+    :param encoder: the env's :class:`~seqmarl.SequentialEncoder`.
     :return: a copy of ``model_kwargs``.
     """
     kwargs = dict(model_kwargs)
     policy_kwargs = dict(kwargs.get("policy_kwargs") or {})
     extractor = policy_kwargs.get("features_extractor_class")
-    if extractor is not None and "encoder" in inspect.signature(extractor.__init__).parameters:
-        extractor_kwargs = dict(policy_kwargs.get("features_extractor_kwargs") or {})
+    if extractor is None:
+        return kwargs
+    parameters = inspect.signature(extractor.__init__).parameters
+    extractor_kwargs = dict(policy_kwargs.get("features_extractor_kwargs") or {})
+    if "layout" in parameters:
+        if "encoder" not in extractor_kwargs:
+            extractor_kwargs.setdefault("layout", encoder.observation_layout.to_dict())
+    elif "encoder" in parameters:
         extractor_kwargs.setdefault("encoder", encoder)
-        policy_kwargs["features_extractor_kwargs"] = extractor_kwargs
-        kwargs["policy_kwargs"] = policy_kwargs
+    else:
+        return kwargs
+    policy_kwargs["features_extractor_kwargs"] = extractor_kwargs
+    kwargs["policy_kwargs"] = policy_kwargs
     return kwargs
 
 

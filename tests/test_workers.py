@@ -1,4 +1,4 @@
-"""The worker wire format of :mod:`seqmarl.sequential.backends`: packed results and joint actions."""
+"""The worker wire format of :mod:`seqmarl.sequential.workers`: packed results and joint actions."""
 
 import multiprocessing as mp
 import time
@@ -6,14 +6,8 @@ import time
 import numpy as np
 import pytest
 
-from seqmarl.sequential.backends import (
-    JointActions,
-    StackedObservations,
-    StepResult,
-    pack_results,
-    receive,
-    unpack_results,
-)
+from seqmarl.sequential.backends import JointActions, StackedObservations, StepResult
+from seqmarl.sequential.workers import pack_results, receive, unpack_results
 
 
 def step_result(observations):

@@ -4,9 +4,10 @@ from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.callbacks import CheckpointCallback
 from stable_baselines3.common.utils import LinearSchedule
 
-from seqmarl import make_sequential_vec_env
+from seqmarl import SequentialOptions, make_sequential_vec_env
 from seqmarl.envs import make
-from seqmarl.zoo import get_hyperparams, import_object, load_config
+from seqmarl.sequential.serialization import import_object
+from seqmarl.zoo import get_hyperparams, load_config
 
 
 def write(tmp_path, name, text):
@@ -50,7 +51,7 @@ game:
     config = load_config("ppo", "game", n_agents=2, config_dir=tmp_path)
     assert config.algo_class is PPO
     assert config.n_envs == 4 and config.n_timesteps == 1000
-    assert config.wrapper_kwargs == {"order": "random"}
+    assert config.options == SequentialOptions(order="random")
     assert config.env_kwargs == {"episode_length": 2}
     assert isinstance(config.model_kwargs["learning_rate"], LinearSchedule)
     assert config.model_kwargs["learning_rate"](0.5) == pytest.approx(1.5e-4)
@@ -103,24 +104,29 @@ def test_import_object_never_evaluates():
         import_object("__import__('os').system('true').x")
 
 
-def test_top_level_classes_are_imported_and_the_encoder_is_injected(tmp_path):
-    write(tmp_path, "ppo.yml", """
+def test_top_level_classes_are_imported_and_the_layout_is_injected(tmp_path):
+    write(
+        tmp_path,
+        "ppo.yml",
+        """
 game:
   rollout_buffer_class: seqmarl.algos.optimistic.ExpectileRolloutBuffer
   rollout_buffer_kwargs: {tau: 0.9}
   policy_kwargs:
     features_extractor_class: seqmarl.torch_layers.ActionConditionedExtractor
-""")
+""",
+    )
     from seqmarl.algos.optimistic import ExpectileRolloutBuffer
     from seqmarl.torch_layers import ActionConditionedExtractor
-    from seqmarl.zoo import inject_encoder
+    from seqmarl.zoo import inject_layout
 
     config = load_config("ppo", "game", n_agents=2, config_dir=tmp_path)
     assert config.model_kwargs["rollout_buffer_class"] is ExpectileRolloutBuffer
     vec_env = make_sequential_vec_env(lambda: make("matrix-table1"), n_envs=2)
     encoder = vec_env.get_attr("encoder")[0]
-    kwargs = inject_encoder(config.model_kwargs, encoder)
-    assert kwargs["policy_kwargs"]["features_extractor_kwargs"] == {"encoder": encoder}
+    kwargs = inject_layout(config.model_kwargs, encoder)
+    # the layout, not the encoder: a model stores a small value instead of a pickled encoder
+    assert kwargs["policy_kwargs"]["features_extractor_kwargs"] == {"layout": encoder.observation_layout.to_dict()}
     assert "features_extractor_kwargs" not in config.model_kwargs["policy_kwargs"]  # the config is not mutated
     model = PPO(env=vec_env, device="cpu", **kwargs)
     assert isinstance(model.policy.features_extractor, ActionConditionedExtractor)

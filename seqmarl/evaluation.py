@@ -1,0 +1,127 @@
+"""Evaluation in the original PettingZoo env: the one episode loop, team returns, exact scores."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from seqmarl.joint import JointPolicy
+from seqmarl.sequential.env import SequentialEnv
+from seqmarl.sequential.options import SequentialOptions
+from seqmarl.sequential.parallel import as_parallel_env
+from seqmarl.sequential.round import live_agents
+
+#: ``act(observations) -> {agent: action}``: a deterministic joint policy, as an exact scorer takes it
+ActFn = Callable[[dict[str, Any]], Mapping[str, Any]]
+
+
+@runtime_checkable
+class ExactlyScorable(Protocol):
+    """An env that scores a deterministic joint policy exactly (e.g. :class:`~seqmarl.envs.MatrixGame`).
+
+    Evaluation callbacks, the command line and plots use these two methods, never the env's type.
+    """
+
+    def exact_score(self, act_fn: ActFn) -> float:
+        """The exact return of the joint policy ``act_fn``."""
+        ...
+
+    def exact_optimum(self) -> float:
+        """The best score any joint policy reaches."""
+        ...
+
+
+def exact_score(policy: JointPolicy, env: Any) -> float | None:
+    """The exact score of ``policy``'s greedy joint actions, if ``env`` can score it (else ``None``)."""
+    if not isinstance(env, ExactlyScorable):
+        return None
+    return float(env.exact_score(lambda observations: policy.predict(observations, deterministic=True)))
+
+
+def play_episodes(
+    par_env: Any,
+    possible_agents: Sequence[str],
+    act: Callable[[Mapping[str, Any], Mapping[str, Any], list[str]], dict[str, Any]],
+    options: SequentialOptions,
+    n_episodes: int,
+    seed: int | None = None,
+) -> tuple[list[float], list[int]]:
+    """Play episodes in a PettingZoo env; the one evaluation loop of joint and decentralized policies.
+
+    :param par_env: the PettingZoo parallel env.
+    :param possible_agents: the policy's agents (live agents are taken in this order).
+    :param act: ``act(observations, infos, live_agents) -> actions`` for one real step.
+    :param options: the sequential options whose team reward aggregates a step's rewards.
+    :param n_episodes: number of episodes; episode ``i`` is reset with ``seed + i``.
+    :param seed: base seed (``None``: unseeded).
+    :return: per-episode team returns and lengths in real steps.
+    """
+    returns: list[float] = []
+    lengths: list[int] = []
+    for episode in range(n_episodes):
+        observations, infos = par_env.reset(seed=None if seed is None else seed + episode)
+        live = live_agents(possible_agents, par_env.agents)
+        total, length = 0.0, 0
+        while live:
+            actions = act(observations, infos, live)
+            observations, rewards, terminations, truncations, infos = par_env.step(actions)
+            length += 1
+            total += options.checked_team_reward(rewards, length)
+            live = live_agents(possible_agents, par_env.agents, terminations, truncations)
+        returns.append(total)
+        lengths.append(length)
+    return returns, lengths
+
+
+def evaluate_joint(
+    model: BaseAlgorithm | JointPolicy,
+    env: Any,
+    n_eval_episodes: int = 10,
+    deterministic: bool = True,
+    seed: int | None = None,
+    return_episode_rewards: bool = False,
+    options: SequentialOptions | Mapping[str, Any] | None = None,
+    **option_keywords: Any,
+) -> tuple[float, float] | tuple[list[float], list[int]]:
+    """Team return of a sequentially trained model in the original PettingZoo env.
+
+    The counterpart of SB3's ``evaluate_policy``: episodes are played in the PettingZoo env (not
+    the wrapper), and the return sums the team reward (the ``team_reward`` option) of each real
+    step.
+
+    :param model: the model (or a :class:`~seqmarl.JointPolicy` of it, which knows its options).
+    :param env: a PettingZoo env, or a ``SequentialEnv`` (its PettingZoo env is used).
+    :param n_eval_episodes: number of episodes.
+    :param deterministic: greedy or stochastic actions.
+    :param seed: episode ``i`` is reset with ``seed + i`` (``None``: unseeded).
+    :param return_episode_rewards: return the per-episode returns and lengths (in real steps).
+    :param options: the options the model was trained with, when ``env`` is a PettingZoo env
+        and ``model`` is not a ``JointPolicy`` (or give them as keywords).
+    :return: ``(mean, std)`` of the team return, or ``(returns, lengths)``.
+    """
+    if n_eval_episodes < 1:
+        raise ValueError(f"n_eval_episodes must be at least 1, got {n_eval_episodes}.")
+    if isinstance(model, JointPolicy):
+        if options is not None or option_keywords:
+            raise ValueError("A JointPolicy knows its options: do not pass them to evaluate_joint as well.")
+        policy = model
+    else:
+        policy = JointPolicy(model, env, options, **option_keywords)
+    par_env = env.parallel_env if isinstance(env, SequentialEnv) else as_parallel_env(env)
+    if tuple(par_env.possible_agents) != policy.possible_agents:
+        raise ValueError(
+            f"The env's agents {list(par_env.possible_agents)} differ from the policy's "
+            f"{list(policy.possible_agents)}: evaluate in the env the model was trained on."
+        )
+
+    def act(observations: Mapping[str, Any], infos: Mapping[str, Any], live: list[str]) -> dict[str, Any]:
+        state = par_env.state() if policy.encoder.includes_state else None
+        return policy.predict(observations, deterministic, infos=infos, state=state, agents=live)
+
+    returns, lengths = play_episodes(par_env, policy.possible_agents, act, policy.options, n_eval_episodes, seed)
+    if return_episode_rewards:
+        return returns, lengths
+    return float(np.mean(returns)), float(np.std(returns))

@@ -1,0 +1,73 @@
+"""Accepting PettingZoo envs: parallel or AEC, one new instance per copy, and what they declare.
+
+The wrapper (:mod:`seqmarl.sequential.env`) and the env batches (:mod:`seqmarl.sequential.backends`)
+both build envs through these helpers.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import gymnasium as gym
+from pettingzoo.utils.conversions import aec_to_parallel
+from pettingzoo.utils.env import AECEnv, ParallelEnv
+
+
+def as_parallel_env(env: Any) -> ParallelEnv:
+    """Accept a PettingZoo ``ParallelEnv`` (returned as is) or ``AECEnv`` (converted).
+
+    :raises TypeError: for anything else, saying what to pass instead.
+    """
+    if isinstance(env, ParallelEnv):
+        return env
+    if isinstance(env, AECEnv):
+        return aec_to_parallel(env)
+    if isinstance(env, gym.Env):
+        raise TypeError(
+            f"{type(env).__name__} is a single-agent Gymnasium env; SequentialEnv wraps PettingZoo "
+            "multi-agent envs. Pass a pettingzoo ParallelEnv or AECEnv (e.g. `module.parallel_env()`)."
+        )
+    raise TypeError(
+        f"Expected a PettingZoo ParallelEnv or AECEnv, got {type(env).__name__}. "
+        "Most PettingZoo packages build one with `module.parallel_env(...)`."
+    )
+
+
+def new_parallel_env(env_fn: Any, seen: set[int]) -> ParallelEnv:
+    """Call a factory for one env copy; refuse an instance already built for another copy.
+
+    :param env_fn: factory returning a PettingZoo env.
+    :param seen: ids of the instances built so far for this vec env (updated).
+    """
+    env = as_parallel_env(env_fn())
+    if id(env) in seen:
+        raise ValueError(
+            "env_fn returned the same PettingZoo env instance twice; every copy needs its own "
+            "env. Pass a factory that builds a new one, e.g. `lambda: module.parallel_env()`."
+        )
+    seen.add(id(env))
+    return env
+
+
+class EnvSpec(NamedTuple):
+    """What the sequential transformation needs to know about an env (or the envs of a batch)."""
+
+    possible_agents: list[str]
+    observation_spaces: dict[str, Any]
+    action_spaces: dict[str, Any]
+    state_space: Any
+    metadata: dict[str, Any]
+    render_mode: str | None
+
+
+def spec_of(env: Any) -> EnvSpec:
+    """The :class:`EnvSpec` of a PettingZoo parallel env."""
+    agents = list(env.possible_agents)
+    return EnvSpec(
+        agents,
+        {a: env.observation_space(a) for a in agents},
+        {a: env.action_space(a) for a in agents},
+        getattr(env, "state_space", None),
+        dict(getattr(env, "metadata", {}) or {}),
+        getattr(env, "render_mode", None),
+    )
