@@ -94,3 +94,14 @@ def test_team_eval_callback_writes_sb3_style_evaluations_and_the_best_model(tmp_
     assert callback.best_score == max(saved["matrix_scores"])
     best = PPO.load(tmp_path / "best_model.zip")
     assert matrix_score(best, make("matrix-climbing")) == callback.best_score
+
+
+def test_eval_schedule_is_due_every_eval_freq_real_steps_from_the_start():
+    from seqmarl.zoo.callbacks import EvalSchedule
+
+    schedule = EvalSchedule(eval_freq=10)
+    schedule.start(5)
+    assert [steps for steps in range(5, 40) if schedule.due(steps)] == [5, 15, 25, 35]
+    never = EvalSchedule(eval_freq=0)
+    never.start(0)
+    assert not any(never.due(steps) for steps in range(100))

@@ -5,7 +5,7 @@ from sb3_contrib import MaskablePPO
 from stable_baselines3 import DQN, PPO
 
 from seqmarl import JointPolicy, SequentialEnv, evaluate_joint
-from tests.toy_envs import ToyEnv
+from tests.toy_envs import TOYS, ToyEnv, max_reward, reverse_order
 
 
 def hetero_toy(**kwargs):
@@ -151,3 +151,98 @@ def test_predict_batch_checks_its_lengths():
     observations, infos = ToyEnv().reset(seed=0)
     with pytest.raises(ValueError, match="infos has 1 entries for 2 observation dicts"):
         JointPolicy(model, ToyEnv()).predict_batch([observations, observations], infos=[infos])
+
+
+# ---------------------------------------------------------------------- save / load
+SAVED = {
+    "fixed": (lambda: ToyEnv(episode_length=7), {}),
+    "random": (lambda: ToyEnv(episode_length=7), {"order": "random"}),
+    "callable-by-path": (lambda: ToyEnv(episode_length=7), {"order": reverse_order, "team_reward": max_reward}),
+    "box": (TOYS["box"], {"order": "random"}),
+    "hetero-discrete": (TOYS["masks_in_infos"], {"order": "random"}),
+}
+
+
+def recorded_steps(env_fn, n=200, seed=0):
+    """``n`` real steps of the raw env under random actions: (observations, infos) of each."""
+    env = env_fn()
+    rng = np.random.default_rng(seed)
+    steps = []
+    observations, infos = env.reset(seed=seed)
+    for _ in range(n):
+        steps.append((observations, infos))
+        for agent in env.agents:
+            env.action_space(agent).seed(int(rng.integers(2**31)))
+        actions = {agent: env.action_space(agent).sample() for agent in env.agents}
+        observations, _, _, _, infos = env.step(actions)
+        if not env.agents:
+            observations, infos = env.reset(seed=int(rng.integers(2**31)))
+    return steps
+
+
+@pytest.mark.parametrize("name", sorted(SAVED))
+def test_save_load_round_trip_acts_identically(name, tmp_path):
+    env_fn, options = SAVED[name]
+    env = SequentialEnv(env_fn(), **options)
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    model.learn(64)
+    policy = JointPolicy(model, env, seed=3)
+    path = policy.save(tmp_path / "policy")
+    assert path == tmp_path / "policy.zip" and sorted(p.name for p in tmp_path.iterdir()) == ["policy.zip"]
+    loaded = JointPolicy.load(path, seed=3)
+    assert loaded.options == env.options
+    assert loaded.encoder.observation_layout == env.encoder.observation_layout
+    steps = recorded_steps(env_fn)
+    for k, (observations, infos) in enumerate(steps):
+        want = policy.predict(observations, infos=infos)
+        got = loaded.predict(observations, infos=infos)
+        assert list(got) == list(want), f"step {k}: acting order"
+        for agent in want:
+            np.testing.assert_array_equal(got[agent], want[agent], err_msg=f"step {k} {agent}")
+    # still an SB3 model file: its algorithm loads it as usual
+    np.testing.assert_array_equal(PPO.load(path).policy.state_dict()["action_net.weight"],
+                                  model.policy.state_dict()["action_net.weight"])  # fmt: skip
+
+
+def test_a_saved_extractor_stores_the_layout_not_the_encoder(tmp_path):
+    import zipfile
+
+    from seqmarl import AgentAttentionExtractor
+
+    env = SequentialEnv(ToyEnv())
+    model = PPO("MlpPolicy", env, policy_kwargs=AgentAttentionExtractor.policy_kwargs(env), seed=0, device="cpu")
+    path = JointPolicy(model, env).save(tmp_path / "attention.zip")
+    with zipfile.ZipFile(path) as archive:
+        assert b"SequentialEncoder" not in archive.read("data")
+    loaded = JointPolicy.load(path)
+    extractor_kwargs = loaded.model.policy_kwargs["features_extractor_kwargs"]
+    assert extractor_kwargs == {"layout": env.encoder.observation_layout.to_dict()}
+    observations, infos = ToyEnv().reset(seed=1)
+    assert loaded.predict(observations, infos=infos) == JointPolicy(model, env).predict(observations, infos=infos)
+
+
+def test_loading_against_another_env_names_the_first_mismatch(tmp_path):
+    env = SequentialEnv(ToyEnv(), order="random")
+    path = JointPolicy(PPO("MlpPolicy", env, seed=0, device="cpu"), env).save(tmp_path / "p.zip")
+    assert JointPolicy.load(path, env=ToyEnv()).options.order == "random"  # the raw env: checked, then used
+    with pytest.raises(ValueError, match=r"agents \['a0', 'a1'\] differ from the policy's \['a0', 'a1', 'a2'\]"):
+        JointPolicy.load(path, env=ToyEnv(n_agents=2))
+    other_actions = ToyEnv(action_spaces={"a0": spaces.Discrete(3), "a1": spaces.Discrete(4), "a2": spaces.Discrete(3)})
+    with pytest.raises(ValueError, match=r"Agent 'a1' has the action space Discrete\(4\)"):
+        JointPolicy.load(path, env=other_actions)
+    with pytest.raises(ValueError, match="wrapped with order='fixed', but the policy was trained with order='random'"):
+        JointPolicy.load(path, env=SequentialEnv(ToyEnv()))
+
+
+def test_loading_a_file_that_is_no_saved_policy_says_what_to_do(tmp_path):
+    env = SequentialEnv(ToyEnv())
+    model = PPO("MlpPolicy", env, seed=0, device="cpu")
+    model.save(tmp_path / "plain.zip")
+    with pytest.raises(ValueError, match=r"without seqmarl's options .*JointPolicy\(model, env"):
+        JointPolicy.load(tmp_path / "plain.zip")
+    (tmp_path / "broken.zip").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match=r"broken\.zip is not a readable saved model"):
+        JointPolicy.load(tmp_path / "broken.zip")
+    with pytest.raises(ValueError, match="cannot be saved"):
+        JointPolicy(model, SequentialEnv(ToyEnv(), order=lambda live, rng: live)).save(tmp_path / "lambda.zip")
+    assert not (tmp_path / "lambda.zip").exists()

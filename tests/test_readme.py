@@ -3,12 +3,15 @@
 import re
 from pathlib import Path
 
+import numpy as np
+
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
-def test_quickstart_snippets_run():
+def test_quickstart_snippets_run(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the snippet saves a policy in the current folder
     text = README.read_text()
-    quickstart = text[text.index("## Quickstart") : text.index("## Fast sampling")]
+    quickstart = text[text.index("## Quickstart") : text.index("## What the learner sees")]
     blocks = re.findall(r"```python\n(.*?)```", quickstart, flags=re.S)
     assert len(blocks) == 2, "the quickstart has a training snippet and an execution snippet"
     code = "\n".join(blocks).replace("model.learn(20_000)", "model.learn(256)")
@@ -16,3 +19,7 @@ def test_quickstart_snippets_run():
     exec(compile(code, str(README), "exec"), namespace)
     assert sorted(namespace["actions"]) == ["agent_0", "agent_1", "agent_2"]
     assert namespace["mean"] < 0  # simple_spread's team return is a negative distance cost
+    assert (tmp_path / "spread_policy.zip").is_file()
+    loaded = namespace["policy"]  # the snippet's last line loads the saved policy back
+    again = loaded.predict(namespace["observations"], infos=namespace["infos"])
+    assert {a: int(np.asarray(v)) for a, v in again.items()} == {a: int(v) for a, v in namespace["actions"].items()}

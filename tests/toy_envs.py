@@ -197,3 +197,13 @@ TOYS = {
         }
     ),
 }
+
+
+def reverse_order(live: list[str], rng: np.random.Generator) -> list[str]:
+    """An acting order by import path (``tests.toy_envs:reverse_order``): the live agents reversed."""
+    return list(reversed(live))
+
+
+def max_reward(rewards: dict[str, float]) -> float:
+    """A team reward by import path (``tests.toy_envs:max_reward``)."""
+    return max(rewards.values())

@@ -107,8 +107,13 @@ class SequentialEncoder:
         self._init_observations(observation_spaces)
         #: the action rules (common action space, masks, mapping, slot codes)
         self.actions = ActionRules(self.agents, action_spaces)
-        #: ``acted`` flag + action code
-        self.slot_dim = 1 + self.actions.encoding_dim
+        #: the learner's (common) action space
+        self.action_space: spaces.Space = self.actions.space
+        #: size of an action code in a slot; a slot is ``[acted flag, action code]``
+        self.action_encoding_dim = self.actions.encoding_dim
+        self.slot_dim = 1 + self.action_encoding_dim
+        #: where each action component's one-hot starts in a code or a mask, plus the end (discrete)
+        self.component_offsets = self.actions.component_offsets
         self._state_space = state_space
         state_low, state_high = (np.zeros(0), np.zeros(0))
         if state_space is not None:
@@ -132,25 +137,19 @@ class SequentialEncoder:
         #: ``{part name: slice}`` of the flat observation
         self.layout: dict[str, slice] = self.observation_layout.slices
         self.obs_dim = start
+        #: size of the flattened global state in an observation (0 without ``include_state``)
+        self.state_dim = self.observation_layout.state_dim
 
-        slot_low = np.concatenate([[0.0], self.actions.encoding_low])
-        slot_high = np.ones(self.slot_dim)
-        low = np.concatenate(
-            [
-                self._own_low,
-                np.zeros(self.n_agents),
-                np.tile(slot_low, self.n_agents) if share_actions else np.zeros(0),
-                state_low,
-            ]
-        ).astype(np.float32)
-        high = np.concatenate(
-            [
-                self._own_high,
-                np.ones(self.n_agents),
-                np.tile(slot_high, self.n_agents) if share_actions else np.zeros(0),
-                state_high,
-            ]
-        ).astype(np.float32)
+        # the bounds of each part, in the layout's order: [own, agent id, slots, state]
+        slot_bounds = (np.concatenate([[0.0], self.actions.encoding_low]), np.ones(self.slot_dim))
+        low, high = (
+            np.concatenate(
+                [own, np.full(self.n_agents, flag), np.tile(slot, self.n_agents * share_actions), state]
+            ).astype(np.float32)
+            for own, flag, slot, state in zip(
+                (self._own_low, self._own_high), (0.0, 1.0), slot_bounds, (state_low, state_high), strict=True
+            )
+        )
         self.flat_observation_space = spaces.Box(low, high, dtype=np.float32)
         self.observation_space: spaces.Space = (
             self.flat_observation_space
@@ -210,34 +209,9 @@ class SequentialEncoder:
             type(env).__name__,
         )
 
-    # ------------------------------------------------------------------ layout facts
-    @property
-    def action_space(self) -> spaces.Space:
-        """The learner's (common) action space."""
-        return self.actions.space
-
-    @property
-    def action_encoding_dim(self) -> int:
-        """Size of an action code in a slot (a slot is ``1 + action_encoding_dim``)."""
-        return self.actions.encoding_dim
-
-    @property
-    def component_offsets(self) -> np.ndarray:
-        """Where each action component's one-hot starts in a code or a mask, plus the end (discrete)."""
-        return self.actions.component_offsets
-
-    @property
-    def state_dim(self) -> int:
-        """Size of the flattened global state in an observation (0 without ``include_state``)."""
-        return self.observation_layout.state_dim
-
-    @property
-    def observation_spaces(self) -> dict[str, spaces.Space]:
-        """Each agent's observation space, as the PettingZoo env declares it."""
-        return self._observation_spaces
-
     def _init_observations(self, observation_spaces: Mapping[str, spaces.Space]) -> None:
-        self._observation_spaces = {a: observation_spaces[a] for a in self.agents if a in observation_spaces}
+        #: each agent's observation space, as the PettingZoo env declares it
+        self.observation_spaces = {a: observation_spaces[a] for a in self.agents if a in observation_spaces}
         self._own_spaces: dict[str, spaces.Space] = {}
         self._obs_has_mask: dict[str, bool] = {}
         lows, highs = [], []

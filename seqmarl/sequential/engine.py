@@ -18,7 +18,7 @@ from gymnasium.utils import seeding
 
 from seqmarl.sequential.backends import EnvBatch, JointActions, StepResult
 from seqmarl.sequential.encoding import SequentialEncoder
-from seqmarl.sequential.options import SequentialOptions
+from seqmarl.sequential.options import Order, SequentialOptions, TeamReward
 from seqmarl.sequential.round import RoundBatch, live_agents
 
 
@@ -66,6 +66,28 @@ class StepOutcome(NamedTuple):
     ended: list[int]
     terminated: dict[int, bool]
     final_observations: dict[int, Any]
+
+
+class TransformationAttributes:
+    """What the env over one copy and the vec env over ``n`` answer alike about their transformation."""
+
+    options: SequentialOptions
+    encoder: SequentialEncoder
+
+    @property
+    def n_agents(self) -> int:
+        """Number of possible agents (sub-steps in a full round)."""
+        return self.encoder.n_agents
+
+    @property
+    def order(self) -> Order:
+        """The acting-order option (``options.order``)."""
+        return self.options.order
+
+    @property
+    def team_reward(self) -> TeamReward:
+        """The team-reward option (``options.team_reward``)."""
+        return self.options.team_reward
 
 
 class RoundEngine:

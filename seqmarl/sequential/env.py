@@ -8,11 +8,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.error import ResetNeeded
 from pettingzoo.utils.env import ParallelEnv
+from typing_extensions import Unpack
 
 from seqmarl.sequential.backends import LocalEnvBatch
 from seqmarl.sequential.encoding import SequentialEncoder
-from seqmarl.sequential.engine import RoundEngine
-from seqmarl.sequential.options import Order, SequentialOptions, TeamReward
+from seqmarl.sequential.engine import RoundEngine, TransformationAttributes
+from seqmarl.sequential.options import OptionKeywords, SequentialOptions
 
 
 class EpisodeOverError(ResetNeeded, ValueError):
@@ -43,7 +44,7 @@ def _row(observations: Any) -> Any:
     return observations[0]
 
 
-class SequentialEnv(gym.Env):
+class SequentialEnv(TransformationAttributes, gym.Env):
     """A PettingZoo env seen by one learner that picks the agents' actions one after another.
 
     Each real env step becomes a round of sub-steps, one per live agent: at every sub-step the
@@ -60,38 +61,14 @@ class SequentialEnv(gym.Env):
         model.learn(20_000)
 
     :param env: a PettingZoo ``ParallelEnv`` (or ``AECEnv``, converted with ``aec_to_parallel``).
-    :param options: the transformation's :class:`~seqmarl.SequentialOptions`; or give them as
-        keywords (below), not both.
-    :param order: acting order of a round: ``"fixed"`` (``possible_agents`` order), ``"random"``
-        (a new seeded permutation every round) or ``callable(live_agents, rng) -> order``.
-    :param team_reward: ``"mean"`` over the agents in the step's reward dict, ``"sum"``, or
-        ``callable(rewards) -> float``.
-    :param include_state: append the env's global ``state()`` to every observation.
-    :param observation_mode: ``"flat"`` Box (``"MlpPolicy"``) or ``"dict"`` (``"MultiInputPolicy"``).
-    :param share_actions: show the previous agents' actions (the transformation). ``False`` hides
-        them: the independent-learners baseline with one shared policy.
+    :param options: the transformation's :class:`~seqmarl.SequentialOptions` (acting order, team
+        reward, global state, observation mode, shared actions).
+    :param keywords: or the same options as keywords (``order="random"``...), not both.
     """
 
-    def __init__(
-        self,
-        env: Any,
-        options: SequentialOptions | None = None,
-        *,
-        order: Order | None = None,
-        team_reward: TeamReward | None = None,
-        include_state: bool | None = None,
-        observation_mode: str | None = None,
-        share_actions: bool | None = None,
-    ) -> None:
+    def __init__(self, env: Any, options: SequentialOptions | None = None, **keywords: Unpack[OptionKeywords]) -> None:
         super().__init__()
-        keywords = {
-            "order": order,
-            "team_reward": team_reward,
-            "include_state": include_state,
-            "observation_mode": observation_mode,
-            "share_actions": share_actions,
-        }
-        self.options = SequentialOptions.build(options, **{k: v for k, v in keywords.items() if v is not None})
+        self.options = SequentialOptions.build(options, **keywords)
         batch = LocalEnvBatch.of(env)
         self.parallel_env: ParallelEnv = batch.envs[0]
         self._engine = RoundEngine(batch, self.options)
@@ -101,21 +78,6 @@ class SequentialEnv(gym.Env):
         self.metadata = dict(getattr(self.parallel_env, "metadata", {}) or {})
         self.render_mode = getattr(self.parallel_env, "render_mode", None)
         self._running = False
-
-    @property
-    def order(self) -> Order:
-        """The acting-order option."""
-        return self.options.order
-
-    @property
-    def team_reward(self) -> TeamReward:
-        """The team-reward option."""
-        return self.options.team_reward
-
-    @property
-    def n_agents(self) -> int:
-        """Number of possible agents (sub-steps in a full round)."""
-        return self.encoder.n_agents
 
     @property
     def real_steps(self) -> int:

@@ -13,10 +13,10 @@ import math
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from functools import cached_property
-from typing import Any, Literal
+from typing import Any, Literal, TypedDict
 
 import numpy as np
+from typing_extensions import Unpack
 
 from seqmarl.sequential.serialization import import_object, import_path
 
@@ -47,6 +47,20 @@ def _mean(rewards: Mapping[str, float]) -> float:
 
 def _sum(rewards: Mapping[str, float]) -> float:
     return float(sum(rewards.values()))
+
+
+_ORDER_FNS: dict[str, OrderFn] = {"fixed": _fixed_order, "random": _random_order}
+_TEAM_REWARD_FNS: dict[str, TeamRewardFn] = {"mean": _mean, "sum": _sum}
+
+
+class OptionKeywords(TypedDict, total=False):
+    """The options as keyword arguments (``SequentialEnv(env, order="random")``): see :class:`SequentialOptions`."""
+
+    order: Order
+    team_reward: TeamReward
+    include_state: bool
+    observation_mode: ObservationMode
+    share_actions: bool
 
 
 @dataclass(frozen=True)
@@ -95,7 +109,9 @@ class SequentialOptions:
         return tuple(f.name for f in dataclasses.fields(cls))
 
     @classmethod
-    def build(cls, options: SequentialOptions | Mapping[str, Any] | None = None, **keywords: Any) -> SequentialOptions:
+    def build(
+        cls, options: SequentialOptions | Mapping[str, Any] | None = None, **keywords: Unpack[OptionKeywords]
+    ) -> SequentialOptions:
         """Options from an object, a mapping (as :meth:`to_dict` writes) or keyword shortcuts.
 
         :param options: ``SequentialOptions``, a mapping of option names, or ``None`` (defaults).
@@ -152,23 +168,15 @@ class SequentialOptions:
         return dataclasses.replace(self, **changes)
 
     # ------------------------------------------------------------------ the rules they select
-    @cached_property
+    @property
     def order_fn(self) -> OrderFn:
         """``(live_agents, rng) -> acting order``."""
-        if self.order == "fixed":
-            return _fixed_order
-        if self.order == "random":
-            return _random_order
-        return self.order
+        return _ORDER_FNS[self.order] if isinstance(self.order, str) else self.order
 
-    @cached_property
+    @property
     def team_reward_fn(self) -> TeamRewardFn:
         """Aggregates a step's reward dict into the team reward."""
-        if self.team_reward == "mean":
-            return _mean
-        if self.team_reward == "sum":
-            return _sum
-        return self.team_reward
+        return _TEAM_REWARD_FNS[self.team_reward] if isinstance(self.team_reward, str) else self.team_reward
 
     def draw_order(self, live: list[str], rng: np.random.Generator) -> list[str]:
         """The acting order of one round of the ``live`` agents (checked to be a permutation).

@@ -18,12 +18,13 @@ from gymnasium.utils import seeding
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
+from typing_extensions import Unpack
 
 from seqmarl.sequential.backends import EnvBatch, LocalEnvBatch
 from seqmarl.sequential.encoding import SequentialEncoder
-from seqmarl.sequential.engine import RoundEngine
+from seqmarl.sequential.engine import RoundEngine, TransformationAttributes
 from seqmarl.sequential.env import SequentialEnv
-from seqmarl.sequential.options import Order, SequentialOptions, TeamReward
+from seqmarl.sequential.options import OptionKeywords, SequentialOptions
 from seqmarl.sequential.parallel import new_parallel_env
 from seqmarl.sequential.workers import SubprocEnvBatch
 
@@ -34,7 +35,7 @@ _WRAPPER_ATTRIBUTES = frozenset(
 )  # fmt: skip
 
 
-class SequentialVecEnv(VecEnv):
+class SequentialVecEnv(TransformationAttributes, VecEnv):
     """``n`` copies of a PettingZoo env under the sequential transformation, batched.
 
     Equivalent to ``DummyVecEnv`` of ``SequentialEnv`` copies (same observations, rewards, dones,
@@ -51,9 +52,7 @@ class SequentialVecEnv(VecEnv):
 
     :param env_fns: factories, each returning a new PettingZoo env; or an :class:`EnvBatch`
         (e.g. :class:`seqmarl.adapters.vmas.VmasEnvBatch`, a natively batched simulator).
-    :param options: the transformation's :class:`~seqmarl.SequentialOptions`; or give them as
-        keywords (``order``, ``team_reward``, ``include_state``, ``observation_mode``,
-        ``share_actions``, as in :class:`~seqmarl.SequentialEnv`), not both.
+    :param options: the transformation's :class:`~seqmarl.SequentialOptions`.
     :param n_workers: ``0`` steps the envs in this process; ``k >= 1`` in ``k`` worker processes.
     :param start_method: ``multiprocessing`` start method of the workers (see :class:`SubprocEnvBatch`).
     :param main_envs: with workers, how many envs this process steps itself while the workers
@@ -61,6 +60,7 @@ class SequentialVecEnv(VecEnv):
         bit under half).
     :param spin_s: with workers, seconds each process busy-polls its pipe before blocking
         (see :class:`SubprocEnvBatch`; ``0``: block at once).
+    :param keywords: the options as keywords (``order="random"``...), instead of ``options``.
     """
 
     def __init__(
@@ -68,24 +68,13 @@ class SequentialVecEnv(VecEnv):
         env_fns: Sequence[Callable[[], Any]] | EnvBatch,
         options: SequentialOptions | None = None,
         *,
-        order: Order | None = None,
-        team_reward: TeamReward | None = None,
-        include_state: bool | None = None,
-        observation_mode: str | None = None,
-        share_actions: bool | None = None,
         n_workers: int = 0,
         start_method: str | None = None,
         main_envs: int = 0,
         spin_s: float = 0.0,
+        **keywords: Unpack[OptionKeywords],
     ) -> None:
-        keywords = {
-            "order": order,
-            "team_reward": team_reward,
-            "include_state": include_state,
-            "observation_mode": observation_mode,
-            "share_actions": share_actions,
-        }
-        self.options = SequentialOptions.build(options, **{k: v for k, v in keywords.items() if v is not None})
+        self.options = SequentialOptions.build(options, **keywords)
         if isinstance(env_fns, EnvBatch):
             batch: EnvBatch = env_fns
         elif n_workers > 0:
@@ -106,19 +95,6 @@ class SequentialVecEnv(VecEnv):
         self._pending: np.ndarray | None = None
         super().__init__(batch.num_envs, self.encoder.observation_space, self.encoder.action_space)
         self.metadata = self._spec.metadata or self.metadata
-
-    @property
-    def n_agents(self) -> int:
-        """Number of possible agents (sub-steps in a full round)."""
-        return self.encoder.n_agents
-
-    @property
-    def order(self) -> Order:
-        return self.options.order
-
-    @property
-    def team_reward(self) -> TeamReward:
-        return self.options.team_reward
 
     @property
     def real_steps(self) -> np.ndarray:
