@@ -20,6 +20,8 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
+from seqmarl.envs.arguments import as_distribution, as_gamma, as_index, as_payoffs
+
 __all__ = ["ActFn", "MatrixGame", "ProbFn"]
 
 FloatArray = npt.NDArray[np.float64]
@@ -32,73 +34,6 @@ ProbFn = Callable[[ObsDict], npt.ArrayLike]
 _CONFIG_ATOL = 1e-6  # task_probs / task_transitions typed by hand or computed in float64
 _POLICY_ATOL = 1e-5  # joint probabilities from float32 networks, multiplied across agents
 
-
-def _as_payoffs(payoffs: npt.ArrayLike) -> FloatArray:
-    # A list/tuple holding numpy arrays means "one tensor per task". Anything else is a single
-    # tensor: a nested list like [[1, 0], [0, 1]] could also read as two 1-player games, but the
-    # one 2-player game is what people mean when they type it.
-    if isinstance(payoffs, list | tuple) and not payoffs:
-        raise ValueError("payoffs is empty; pass one payoff tensor, or a list of one tensor per task.")
-    multi = isinstance(payoffs, list | tuple) and any(isinstance(p, np.ndarray) for p in payoffs)
-    tensors: list[Any] = list(payoffs) if isinstance(payoffs, list | tuple) and multi else [payoffs]
-    arrays = []
-    for m, tensor in enumerate(tensors):
-        what = f"payoffs[{m}]" if multi else "payoffs"
-        try:
-            array = np.asarray(tensor, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise TypeError(
-                f"{what} is not a rectangular numeric array ({exc}); pass numbers with one axis per agent."
-            ) from exc
-        if array.ndim < 1:
-            raise ValueError(f"{what} is a scalar; a payoff tensor needs one axis per agent (at least one).")
-        if 0 in array.shape:
-            raise ValueError(f"{what} has shape {array.shape}; every agent needs at least one action.")
-        if not np.all(np.isfinite(array)):
-            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(array))[0])
-            raise ValueError(f"{what} has a non-finite entry at joint action {bad}; use finite numbers.")
-        arrays.append(array)
-    shapes = {array.shape for array in arrays}
-    if len(shapes) > 1:
-        raise ValueError(f"All tasks need payoff tensors of one shape, got shapes {sorted(shapes)}.")
-    return np.stack(arrays)
-
-
-def _as_distribution(values: npt.ArrayLike, shape: tuple[int, ...], what: str, atol: float) -> FloatArray:
-    """Check that ``values`` are probabilities of ``shape`` summing to 1 over the last axis."""
-    try:
-        array = np.asarray(values, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f"{what} must be a numeric array of shape {shape} ({exc}).") from exc
-    if array.shape != shape:
-        raise ValueError(f"{what} must have shape {shape}, got {array.shape}.")
-    if not np.all(np.isfinite(array)) or np.any(array < 0):
-        raise ValueError(f"{what} must contain finite, non-negative probabilities.")
-    sums = array.sum(axis=-1)
-    if not np.allclose(sums, 1.0, rtol=0.0, atol=atol):
-        raise ValueError(f"{what} must sum to 1 over its last axis (sums: {np.round(sums, 6)}); normalise it.")
-    # Renormalise away the rounding the tolerance allowed, so sampling and values are exact.
-    return array / sums[..., None]
-
-
-def _as_index(value: object, upper: int, what: str) -> int:
-    """Check that ``value`` is an integer in ``[0, upper)``; accept numpy ints and size-1 arrays."""
-    raw = value
-    if isinstance(raw, np.ndarray) and raw.size == 1:
-        raw = raw.reshape(()).item()
-    if isinstance(raw, bool | np.bool_) or not isinstance(raw, numbers.Integral):
-        raise TypeError(f"{what} must be an integer in [0, {upper}), got {value!r} ({type(value).__name__}).")
-    index = int(raw)
-    if not 0 <= index < upper:
-        raise ValueError(f"{what} is {index}, out of range; use an integer in [0, {upper}).")
-    return index
-
-
-def _as_gamma(gamma: float) -> float:
-    # Checked before any policy is queried, so a bad gamma fails fast and cheaply.
-    if isinstance(gamma, bool) or not isinstance(gamma, numbers.Real) or not 0.0 <= gamma <= 1.0:
-        raise ValueError(f"gamma must be a number in [0, 1], got {gamma!r}.")
-    return float(gamma)
 
 
 class MatrixGame(ParallelEnv):
@@ -140,7 +75,7 @@ class MatrixGame(ParallelEnv):
         render_mode: str | None = None,
         name: str = "matrix_game",
     ) -> None:
-        self._payoffs: FloatArray = _as_payoffs(payoffs)
+        self._payoffs: FloatArray = as_payoffs(payoffs)
         self._payoffs.setflags(write=False)
         self.n_tasks: int = self._payoffs.shape[0]
         self.action_counts: tuple[int, ...] = tuple(int(k) for k in self._payoffs.shape[1:])
@@ -161,11 +96,11 @@ class MatrixGame(ParallelEnv):
                 raise ValueError(f"Unknown task_transitions={task_transitions!r}; use None, 'uniform' or (M, M).")
             transitions = np.full((m, m), 1.0 / m)
         else:
-            transitions = _as_distribution(task_transitions, (m, m), "task_transitions", _CONFIG_ATOL)
+            transitions = as_distribution(task_transitions, (m, m), "task_transitions", _CONFIG_ATOL)
         self._transitions: FloatArray = transitions
         self._transitions.setflags(write=False)
         probs = np.full(m, 1.0 / m) if task_probs is None else task_probs
-        self._task_probs: FloatArray = _as_distribution(probs, (m,), "task_probs", _CONFIG_ATOL)
+        self._task_probs: FloatArray = as_distribution(probs, (m,), "task_probs", _CONFIG_ATOL)
         self._task_probs.setflags(write=False)
 
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -237,7 +172,7 @@ class MatrixGame(ParallelEnv):
         if options is not None and not isinstance(options, Mapping):
             raise TypeError(f"options must be a dict such as {{'task': 0}} or None, got {options!r}.")
         if options is not None and "task" in options:
-            self._task = _as_index(options["task"], self.n_tasks, "options['task']")
+            self._task = as_index(options["task"], self.n_tasks, "options['task']")
         else:
             self._task = int(self._np_random.choice(self.n_tasks, p=self._task_probs))
         self._t = 0
@@ -308,8 +243,8 @@ class MatrixGame(ParallelEnv):
         :param t: moves played, in ``[0, episode_length]`` (``episode_length`` is terminal).
         :return: ``{agent: observation}`` with a fresh array per agent.
         """
-        task = _as_index(task, self.n_tasks, "task")
-        t = _as_index(t, self.episode_length + 1, "t")
+        task = as_index(task, self.n_tasks, "task")
+        t = as_index(t, self.episode_length + 1, "t")
         return {a: self._observation(task, t) for a in self.possible_agents}
 
     def optimal_task_values(self, gamma: float = 1.0) -> FloatArray:
@@ -320,7 +255,7 @@ class MatrixGame(ParallelEnv):
         """
         # Task transitions ignore the actions, so the Bellman max splits into the best
         # immediate payoff plus a continuation that no action can change.
-        gamma = _as_gamma(gamma)
+        gamma = as_gamma(gamma)
         best = self._payoffs.reshape(self.n_tasks, -1).max(axis=1)
         return self._backward(np.broadcast_to(best, (self.episode_length, self.n_tasks)), gamma)
 
@@ -340,7 +275,7 @@ class MatrixGame(ParallelEnv):
         :param gamma: discount factor in ``[0, 1]``.
         :return: array of shape ``(M,)``.
         """
-        gamma = _as_gamma(gamma)
+        gamma = as_gamma(gamma)
         stage = np.empty((self.episode_length, self.n_tasks))
         for t in range(self.episode_length):
             for m in range(self.n_tasks):
@@ -364,7 +299,7 @@ class MatrixGame(ParallelEnv):
         :param gamma: discount factor in ``[0, 1]``.
         :return: array of shape ``(M,)``.
         """
-        gamma = _as_gamma(gamma)
+        gamma = as_gamma(gamma)
         stage = np.empty((self.episode_length, self.n_tasks))
         for t in range(self.episode_length):
             for m in range(self.n_tasks):
@@ -375,7 +310,7 @@ class MatrixGame(ParallelEnv):
                         f"got shape {probs.shape}."
                     )
                 # Check the flattened joint distribution: the tensor sums to 1 as a whole.
-                flat = _as_distribution(probs.reshape(-1), (probs.size,), "prob_fn output", _POLICY_ATOL)
+                flat = as_distribution(probs.reshape(-1), (probs.size,), "prob_fn output", _POLICY_ATOL)
                 stage[t, m] = float(flat @ self._payoffs[m].reshape(-1))
         return self._backward(stage, gamma)
 
@@ -383,7 +318,7 @@ class MatrixGame(ParallelEnv):
         """:param task: task id in ``[0, M)``.
         :return: every joint action reaching the task's maximum payoff (optimal at any step).
         """
-        table = self._payoffs[_as_index(task, self.n_tasks, "task")]
+        table = self._payoffs[as_index(task, self.n_tasks, "task")]
         return [tuple(int(i) for i in idx) for idx in np.argwhere(np.isclose(table, table.max(), rtol=0.0))]
 
     def is_optimal_joint_action(
@@ -397,8 +332,8 @@ class MatrixGame(ParallelEnv):
             because the task transitions ignore the actions.
         :return: ``True`` if no other joint action has a higher expected return.
         """
-        task = _as_index(task, self.n_tasks, "task")
-        _as_index(t, self.episode_length, "t")
+        task = as_index(task, self.n_tasks, "task")
+        as_index(t, self.episode_length, "t")
         if not isinstance(joint_action, Mapping):
             if len(joint_action) != self.n_agents:
                 raise ValueError(f"joint_action needs {self.n_agents} actions, got {len(joint_action)}.")
@@ -424,7 +359,7 @@ class MatrixGame(ParallelEnv):
         if extra:
             raise ValueError(f"Got actions for {extra}, which are not live agents; agents are {agents}.")
         return tuple(
-            _as_index(actions[a], k, f"action of {a}")
+            as_index(actions[a], k, f"action of {a}")
             for a, k in zip(self.possible_agents, self.action_counts, strict=True)
         )
 
