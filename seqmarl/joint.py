@@ -21,7 +21,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from seqmarl.files import atomic_path
+from seqmarl.files import atomic_path, read_archive
 from seqmarl.sequential.encoding import SequentialEncoder
 from seqmarl.sequential.options import SequentialOptions, TeamRewardFn
 from seqmarl.sequential.parallel import as_parallel_env
@@ -343,7 +343,10 @@ class JointPolicy:
         if env is not None:
             check_env_matches(env, encoder, options)
         algorithm = import_object(payload["algorithm"])
-        model = algorithm.load(path, device=device)
+        try:
+            model = algorithm.load(path, device=device)
+        except Exception as exc:  # SB3 raises many kinds for a file it cannot read
+            raise ValueError(f"{path} could not be loaded by {algorithm.__name__}.load: {exc}") from exc
         return cls(model, options=options, encoder=encoder, seed=seed)
 
 
@@ -352,13 +355,13 @@ def read_policy_entry(path: str | Path) -> dict[str, Any] | None:
 
     :raises ValueError: for a file that is not a readable zip, naming it.
     """
+    entries = read_archive(path, "a readable saved model (an SB3 zip)")  # every entry's checksum
+    if POLICY_ENTRY not in entries:
+        return None
     try:
-        with zipfile.ZipFile(path) as archive:
-            if POLICY_ENTRY not in archive.namelist():
-                return None
-            return json.loads(archive.read(POLICY_ENTRY))
-    except (zipfile.BadZipFile, OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path} is not a readable saved model ({exc}).") from exc
+        return json.loads(entries[POLICY_ENTRY])
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path} is not a readable saved model: its {POLICY_ENTRY} is not JSON ({exc}).") from exc
 
 
 def check_env_matches(env: Any, encoder: SequentialEncoder, options: SequentialOptions) -> None:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-import pickle
+import hashlib
+import io
+import json
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -14,14 +16,17 @@ from gymnasium import spaces
 from torch import nn
 
 from seqmarl.evaluation import play_episodes
+from seqmarl.files import read_archive, write_archive
 from seqmarl.sequential.encoding import SequentialEncoder
 from seqmarl.sequential.env import SequentialEnv
 from seqmarl.sequential.options import SequentialOptions, TeamReward
 from seqmarl.sequential.parallel import as_parallel_env
+from seqmarl.sequential.serialization import space_from_dict, space_to_dict
 
 BoxLoss = Literal["gaussian", "mse"]
 _FORMAT = "seqmarl.DecentralizedPolicy"
-_VERSION = 1
+_VERSION = 2
+_META, _WEIGHTS = "policy.json", "weights.pt"
 
 
 @dataclass
@@ -298,52 +303,70 @@ class DecentralizedPolicy:
         return par_env
 
     # ------------------------------------------------------------------ persistence
-    def save(self, path: str | Path) -> None:
-        """Save the networks, the spaces and the distillation record to one file."""
-        th.save(
-            {
-                "format": _FORMAT,
-                "version": _VERSION,
-                "possible_agents": list(self.possible_agents),
-                "observation_spaces": self.observation_spaces,
-                "action_spaces": self.action_spaces,
-                "config": {
-                    "shared": self.shared,
-                    "net_arch": list(self.net_arch),
-                    "box_loss": self.box_loss,
-                    "team_reward": self.options.to_dict()["team_reward"],
-                },
-                "state_dict": self.network.state_dict(),
-                "info": asdict(self.info),
+    def save(self, path: str | Path) -> Path:
+        """Save the networks, the spaces and the distillation record to one file, atomically.
+
+        The file is a zip of ``policy.json`` (agents, spaces, settings, record and the SHA-256 of
+        the weights) and ``weights.pt`` (the network's ``state_dict``, which :meth:`load` reads
+        with torch's ``weights_only`` loader: no pickled Python objects).
+
+        :return: the path written.
+        """
+        buffer = io.BytesIO()
+        th.save(self.network.state_dict(), buffer)
+        weights = buffer.getvalue()
+        meta = {
+            "format": _FORMAT,
+            "version": _VERSION,
+            "possible_agents": list(self.possible_agents),
+            "observation_spaces": {a: space_to_dict(s) for a, s in self.observation_spaces.items()},
+            "action_spaces": {a: space_to_dict(s) for a, s in self.action_spaces.items()},
+            "config": {
+                "shared": self.shared,
+                "net_arch": list(self.net_arch),
+                "box_loss": self.box_loss,
+                "team_reward": self.options.to_dict()["team_reward"],
             },
-            Path(path),
-        )
+            "info": asdict(self.info),
+            "weights_sha256": hashlib.sha256(weights).hexdigest(),
+        }
+        return write_archive(path, {_META: json.dumps(meta, indent=1).encode(), _WEIGHTS: weights})
 
     @classmethod
     def load(cls, path: str | Path, device: str | th.device = "cpu") -> DecentralizedPolicy:
         """Load a policy written by :meth:`save`.
 
-        :raises ValueError: if the file is not a saved ``DecentralizedPolicy``.
+        :raises ValueError: naming the file, if it is missing, truncated, corrupted (checksums and
+            the weights' SHA-256) or not a saved ``DecentralizedPolicy``.
         """
-        # The file holds gymnasium spaces, hence full unpickling: load only files you trust.
+        what = "a file written by DecentralizedPolicy.save()"
+        entries = read_archive(path, what)
+        if _META not in entries or _WEIGHTS not in entries:
+            raise ValueError(f"{path} is not {what} (no {_META} / {_WEIGHTS} entries).")
         try:
-            data = th.load(Path(path), map_location=device, weights_only=False)
-        except (RuntimeError, pickle.UnpicklingError, EOFError) as exc:
-            raise ValueError(f"{path} is not a file written by DecentralizedPolicy.save() ({exc}).") from exc
-        if not isinstance(data, dict) or data.get("format") != _FORMAT:
-            raise ValueError(f"{path} is not a file written by DecentralizedPolicy.save().")
-        if data["version"] > _VERSION:
-            raise ValueError(f"{path} was written by a newer seqmarl (format version {data['version']}).")
-        config = dict(data["config"])
+            meta = json.loads(entries[_META])
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path} is not {what}: its {_META} is not JSON ({exc}).") from exc
+        if meta.get("format") != _FORMAT:
+            raise ValueError(f"{path} is not {what}.")
+        if int(meta.get("version", 0)) > _VERSION:
+            raise ValueError(f"{path} was written by a newer seqmarl (format version {meta['version']}).")
+        if hashlib.sha256(entries[_WEIGHTS]).hexdigest() != meta.get("weights_sha256"):
+            raise ValueError(f"{path} is corrupted: its weights do not match their SHA-256.")
+        config = dict(meta["config"])
         # a callable team reward is stored by import path
-        config["team_reward"] = SequentialOptions.from_dict(
-            {"team_reward": config.get("team_reward", "mean")}
-        ).team_reward
+        config["team_reward"] = SequentialOptions.from_dict({"team_reward": config["team_reward"]}).team_reward
+        agents = meta["possible_agents"]
         policy = cls(
-            data["possible_agents"], data["observation_spaces"], data["action_spaces"], device=device, **config
+            agents,
+            {a: space_from_dict(meta["observation_spaces"][a]) for a in agents},
+            {a: space_from_dict(meta["action_spaces"][a]) for a in agents},
+            device=device,
+            **config,
         )
-        policy.network.load_state_dict(data["state_dict"])
-        policy.info = DistillInfo(**data["info"])
+        state = th.load(io.BytesIO(entries[_WEIGHTS]), map_location=device, weights_only=True)
+        policy.network.load_state_dict(state)
+        policy.info = DistillInfo(**meta["info"])
         return policy
 
 

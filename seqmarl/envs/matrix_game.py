@@ -35,7 +35,6 @@ _CONFIG_ATOL = 1e-6  # task_probs / task_transitions typed by hand or computed i
 _POLICY_ATOL = 1e-5  # joint probabilities from float32 networks, multiplied across agents
 
 
-
 class MatrixGame(ParallelEnv):
     """Cooperative n-player matrix game, possibly multi-task, repeated, or Markov.
 

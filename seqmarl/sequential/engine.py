@@ -17,6 +17,7 @@ import numpy as np
 from gymnasium.utils import seeding
 
 from seqmarl.sequential.backends import EnvBatch, JointActions, StepResult
+from seqmarl.sequential.contract import ContractLevel, EnvContract
 from seqmarl.sequential.encoding import SequentialEncoder
 from seqmarl.sequential.options import Order, SequentialOptions, TeamReward
 from seqmarl.sequential.round import RoundBatch, live_agents
@@ -96,15 +97,24 @@ class RoundEngine:
     :param batch: the envs (one or more copies of one multi-agent env).
     :param options: the transformation's options.
     :param time_limit_info: add SB3's ``"TimeLimit.truncated"`` to every info (as a VecEnv does).
+    :param check_env_contract: how strictly the envs' results are checked against what they
+        declare (:mod:`seqmarl.sequential.contract`): ``"cheap"``, ``"full"`` or ``"off"``.
     """
 
-    def __init__(self, batch: EnvBatch, options: SequentialOptions, time_limit_info: bool = False) -> None:
+    def __init__(
+        self,
+        batch: EnvBatch,
+        options: SequentialOptions,
+        time_limit_info: bool = False,
+        check_env_contract: ContractLevel = "cheap",
+    ) -> None:
         spec = batch.spec
         self.batch, self.options, self.spec = batch, options, spec
         self.encoder = SequentialEncoder.from_spaces(
             spec.possible_agents, spec.observation_spaces, spec.action_spaces, spec.state_space, options
         )
         self.num_envs = batch.num_envs
+        self.contract = EnvContract(spec.possible_agents, spec.observation_spaces, check_env_contract)
         self.rounds = RoundBatch(self.encoder, self.num_envs)
         #: the generator of each copy's random acting orders (``None``: not seeded yet)
         self.rngs: list[np.random.Generator | None] = [None] * self.num_envs
@@ -130,6 +140,8 @@ class RoundEngine:
         """
         results = self.batch.reset(rows, seeds, reset_options, self.encoder.includes_state)
         lives = [live_agents(self.encoder.agents, result.agents) for result in results]
+        for i, live, result in zip(rows, lives, results, strict=True):
+            self.contract.check(result.agents, result.observations, live, 0, i)
         if not all(lives):
             raise ValueError("The PettingZoo env has no live agents right after reset().")
         orders = [self.options.draw_order(live, self.rng(i)) for i, live in zip(rows, lives, strict=True)]
@@ -200,6 +212,8 @@ class RoundEngine:
         orders: list[list[str]] = []
         following: list[StepResult] = []
         for i, joint, result, real_step in zip(copies, joints, results, self.real_steps[rows].tolist(), strict=True):
+            live = live_agents(enc.agents, result.agents, result.terminations, result.truncations)
+            self.contract.check(result.agents, result.observations, live, real_step, i, result.rewards)
             outcome.rewards[i] = options.checked_team_reward(result.rewards, real_step)
             info = outcome.infos[i] = {
                 "round_end": True,
@@ -209,7 +223,6 @@ class RoundEngine:
             }
             if self._time_limit_info:
                 info["TimeLimit.truncated"] = False
-            live = live_agents(enc.agents, result.agents, result.terminations, result.truncations)
             if live:
                 continuing.append(i)
                 orders.append(options.draw_order(live, self.rng(i)))

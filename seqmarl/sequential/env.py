@@ -11,6 +11,7 @@ from pettingzoo.utils.env import ParallelEnv
 from typing_extensions import Unpack
 
 from seqmarl.sequential.backends import LocalEnvBatch
+from seqmarl.sequential.contract import ContractLevel
 from seqmarl.sequential.encoding import SequentialEncoder
 from seqmarl.sequential.engine import RoundEngine, TransformationAttributes
 from seqmarl.sequential.options import OptionKeywords, SequentialOptions
@@ -63,15 +64,25 @@ class SequentialEnv(TransformationAttributes, gym.Env):
     :param env: a PettingZoo ``ParallelEnv`` (or ``AECEnv``, converted with ``aec_to_parallel``).
     :param options: the transformation's :class:`~seqmarl.SequentialOptions` (acting order, team
         reward, global state, observation mode, shared actions).
+    :param check_env_contract: how strictly the env's results are checked against its declared
+        agents and spaces: ``"cheap"`` (default: agents, observation shapes, dtype kinds, Discrete
+        ranges), ``"full"`` (also gymnasium's ``space.contains``) or ``"off"``
+        (see :mod:`seqmarl.sequential.contract`).
     :param keywords: or the same options as keywords (``order="random"``...), not both.
     """
 
-    def __init__(self, env: Any, options: SequentialOptions | None = None, **keywords: Unpack[OptionKeywords]) -> None:
+    def __init__(
+        self,
+        env: Any,
+        options: SequentialOptions | None = None,
+        check_env_contract: ContractLevel = "cheap",
+        **keywords: Unpack[OptionKeywords],
+    ) -> None:
         super().__init__()
         self.options = SequentialOptions.build(options, **keywords)
         batch = LocalEnvBatch.of(env)
         self.parallel_env: ParallelEnv = batch.envs[0]
-        self._engine = RoundEngine(batch, self.options)
+        self._engine = RoundEngine(batch, self.options, check_env_contract=check_env_contract)
         self.encoder: SequentialEncoder = self._engine.encoder
         self.observation_space = self.encoder.observation_space
         self.action_space = self.encoder.action_space

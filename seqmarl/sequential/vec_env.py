@@ -21,6 +21,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvO
 from typing_extensions import Unpack
 
 from seqmarl.sequential.backends import EnvBatch, LocalEnvBatch
+from seqmarl.sequential.contract import ContractLevel
 from seqmarl.sequential.encoding import SequentialEncoder
 from seqmarl.sequential.engine import RoundEngine, TransformationAttributes
 from seqmarl.sequential.env import SequentialEnv
@@ -60,6 +61,7 @@ class SequentialVecEnv(TransformationAttributes, VecEnv):
         bit under half).
     :param spin_s: with workers, seconds each process busy-polls its pipe before blocking
         (see :class:`SubprocEnvBatch`; ``0``: block at once).
+    :param check_env_contract: how strictly the envs' results are checked (as in :class:`~seqmarl.SequentialEnv`).
     :param keywords: the options as keywords (``order="random"``...), instead of ``options``.
     """
 
@@ -72,6 +74,7 @@ class SequentialVecEnv(TransformationAttributes, VecEnv):
         start_method: str | None = None,
         main_envs: int = 0,
         spin_s: float = 0.0,
+        check_env_contract: ContractLevel = "cheap",
         **keywords: Unpack[OptionKeywords],
     ) -> None:
         self.options = SequentialOptions.build(options, **keywords)
@@ -84,7 +87,7 @@ class SequentialVecEnv(TransformationAttributes, VecEnv):
         else:
             batch = LocalEnvBatch(list(env_fns))
         try:
-            self._engine = RoundEngine(batch, self.options, time_limit_info=True)
+            self._engine = RoundEngine(batch, self.options, True, check_env_contract)
         except BaseException:
             batch.close()
             raise
@@ -195,6 +198,7 @@ def make_sequential_vec_env(
     vec_env_kwargs: dict[str, Any] | None = None,
     monitor_dir: str | None = None,
     wrapper_kwargs: dict[str, Any] | None = None,
+    check_env_contract: ContractLevel = "cheap",
 ) -> VecEnv:
     """``n_envs`` copies of ``SequentialEnv(env_fn())`` in an SB3 VecEnv, like SB3's ``make_vec_env``.
 
@@ -219,6 +223,7 @@ def make_sequential_vec_env(
         ``monitor.csv`` (``VecMonitor``) or ``<rank>.monitor.csv`` (``Monitor`` per copy), both
         read by SB3's ``load_results``.
     :param wrapper_kwargs: the options as a dict (the former name of ``options``).
+    :param check_env_contract: how strictly the envs' results are checked (as in :class:`~seqmarl.SequentialEnv`).
     :return: the VecEnv.
     """
     if not callable(env_fn):
@@ -235,7 +240,7 @@ def make_sequential_vec_env(
         os.makedirs(monitor_dir, exist_ok=True)
     if vec_env_cls is None or (isinstance(vec_env_cls, type) and issubclass(vec_env_cls, SequentialVecEnv)):
         cls_ = SequentialVecEnv if vec_env_cls is None else vec_env_cls
-        batched = cls_([env_fn] * n_envs, resolved, **(vec_env_kwargs or {}))
+        batched = cls_([env_fn] * n_envs, resolved, check_env_contract=check_env_contract, **(vec_env_kwargs or {}))
         if seed is not None:
             batched.seed(seed)
             batched.action_space.seed(seed)
@@ -247,7 +252,7 @@ def make_sequential_vec_env(
 
     def make(rank: int) -> Callable[[], Monitor]:
         def _init() -> Monitor:
-            env = SequentialEnv(new_parallel_env(env_fn, seen), resolved)
+            env = SequentialEnv(new_parallel_env(env_fn, seen), resolved, check_env_contract)
             if seed is not None:
                 env.action_space.seed(seed + rank)
             filename = None if monitor_dir is None else os.path.join(monitor_dir, str(rank))
