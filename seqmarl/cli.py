@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+import signal
 import sys
 from pathlib import Path
 from typing import Any, cast
@@ -24,8 +25,17 @@ import yaml
 
 from seqmarl.envs import MatrixGame, registered_ids
 from seqmarl.joint import JointPolicy, read_policy_entry
-from seqmarl.zoo.experiment import RunFolder, UsageError, make_env, options_of, run_training, write_text
+from seqmarl.zoo.experiment import (
+    RunFolder,
+    UsageError,
+    make_env,
+    options_of,
+    resolve_config,
+    run_training,
+    write_text,
+)
 from seqmarl.zoo.hyperparams import ALGOS
+from seqmarl.zoo.interrupt import Interruption
 
 
 def parse_key_values(pairs: list[str], flag: str) -> dict[str, Any]:
@@ -53,34 +63,56 @@ def train(args: argparse.Namespace) -> None:
     if args.optimize:
         optimize(args, env_kwargs, overrides)
         return
-    make_env(args.env, env_kwargs)  # a bad env id fails before a run folder is created
+    # what can be refused is refused before a run folder is created
+    check_budgets(args)
+    if args.trained_agent is not None and not Path(args.trained_agent).is_file():
+        raise UsageError(f"-i {args.trained_agent}: no such file (a saved model or checkpoint zip).")
+    resolve_config(args.algo, args.env, overrides, env_kwargs, args.conf)  # the env id, the YAML and its keys
+    new_folders = [p for p in (Path(args.log_folder) / args.algo, Path(args.log_folder)) if not p.exists()]
     run = RunFolder.create(args.log_folder, args.algo, args.env)
-    write_text(run.path / "args.yml", yaml.safe_dump(vars(args) | {"func": "train"}, sort_keys=True))
-    write_text(run.path / "command.txt", " ".join(["seqmarl", *sys.argv[1:]]) + "\n")
-    try:
-        result = run_training(
-            args.algo,
-            args.env,
-            run,
-            seed=args.seed,
-            overrides=overrides,
-            env_kwargs=env_kwargs,
-            config_dir=args.conf,
-            n_timesteps=args.n_timesteps,
-            eval_freq=args.eval_freq,
-            eval_episodes=args.eval_episodes,
-            save_freq=args.save_freq,
-            vec_env=args.vec_env,
-            n_workers=args.n_workers,
-            progress_bar=args.progress,
-            device=args.device,
-            verbose=args.verbose,
-        )
-    except UsageError:
-        shutil.rmtree(run.path)  # a run refused before training leaves no half-written folder
-        raise
+    with Interruption() as interruption:
+        try:
+            write_text(run.path / "args.yml", yaml.safe_dump(vars(args) | {"func": "train"}, sort_keys=True))
+            write_text(run.path / "command.txt", " ".join(["seqmarl", *sys.argv[1:]]) + "\n")
+            result = run_training(
+                args.algo,
+                args.env,
+                run,
+                seed=args.seed,
+                overrides=overrides,
+                env_kwargs=env_kwargs,
+                config_dir=args.conf,
+                n_timesteps=args.n_timesteps,
+                eval_freq=args.eval_freq,
+                eval_episodes=args.eval_episodes,
+                save_freq=args.save_freq,
+                vec_env=args.vec_env,
+                n_workers=args.n_workers,
+                progress_bar=args.progress,
+                device=args.device,
+                verbose=args.verbose,
+                initial_model=args.trained_agent,
+                interruption=interruption,
+                check_env=args.check_env,
+            )
+        except UsageError:  # a run refused before training leaves no folder behind
+            shutil.rmtree(run.path)
+            for folder in new_folders:
+                if not any(folder.iterdir()):
+                    folder.rmdir()
+            raise
     _print(result.summary)
     print(f"saved to {run.path}")
+    if interruption.requested:
+        name = signal.Signals(interruption.signal).name if interruption.signal else "a signal"
+        raise Interrupted(f"{name}: training stopped at {result.summary['sub_steps']} timesteps; saved to {run.path}")
+
+
+def check_budgets(args: argparse.Namespace) -> None:
+    """Budgets and counts that cannot work, refused with the value and the fix."""
+    for flag, value, low in (("--eval-episodes", args.eval_episodes, 1), ("--n-workers", args.n_workers, 0)):
+        if value < low:
+            raise UsageError(f"{flag} must be at least {low}, got {value}.")
 
 
 def optimize(args: argparse.Namespace, env_kwargs: dict[str, Any], overrides: dict[str, Any]) -> None:
@@ -119,10 +151,13 @@ def optimize(args: argparse.Namespace, env_kwargs: dict[str, Any], overrides: di
 def _load_run(args: argparse.Namespace) -> tuple[RunFolder, JointPolicy, dict[str, Any]]:
     """The run folder, its joint policy (final or best model, with its options) and its env kwargs."""
     run = RunFolder.find(args.log_folder, args.algo, args.env, args.exp_id)
-    path = run.best_model_path if args.load_best else run.model_path
+    checkpoint = getattr(args, "load_checkpoint", None)
+    if checkpoint is not None:
+        path = run.checkpoint_path(checkpoint)
+    else:
+        path = run.best_model_path if args.load_best else run.model_path
     if not path.is_file():
-        hint = " (train with --eval-freq > 0 for a best model)" if args.load_best else " (the run did not finish)"
-        raise UsageError(f"No model at {path}{hint}.")
+        raise UsageError(f"No model at {path}: {run.alternatives(path)}")
     config = run.read_config()
     env_kwargs = {**(config.get("env_kwargs") or {}), **parse_key_values(args.env_kwargs, "--env-kwargs")}
     try:
@@ -132,7 +167,7 @@ def _load_run(args: argparse.Namespace) -> tuple[RunFolder, JointPolicy, dict[st
             model = ALGOS[args.algo].load(path, device=args.device)
             policy = JointPolicy(model, make_env(args.env, env_kwargs), options_of(config))
     except ValueError as exc:
-        raise UsageError(str(exc)) from exc
+        raise UsageError(f"{exc} ({run.alternatives(path)})") from exc
     return run, policy, env_kwargs
 
 
@@ -267,7 +302,9 @@ def _add_common(p: argparse.ArgumentParser) -> None:
 
 def _add_run_choice(p: argparse.ArgumentParser) -> None:
     p.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
-    p.add_argument("--load-best", action="store_true", help="the best model of the run's evaluations")
+    choice = p.add_mutually_exclusive_group()
+    choice.add_argument("--load-best", action="store_true", help="the best model of the run's evaluations")
+    choice.add_argument("--load-checkpoint", type=int, default=None, metavar="N", help="the checkpoint at N timesteps")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -285,6 +322,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=int, default=10)
     p.add_argument("--save-freq", type=int, default=-1, help="SB3 timesteps between checkpoints (<=0: none)")
     p.add_argument("-P", "--progress", action="store_true", help="show a progress bar")
+    p.add_argument("-i", "--trained-agent", default=None, help="continue training a saved model or checkpoint zip")
+    p.add_argument(
+        "--check-env", action="store_true", help="check every observation against its space (space.contains)"
+    )
     search = p.add_argument_group("hyperparameter search (optuna)")
     search.add_argument("-optimize", "--optimize-hyperparameters", dest="optimize", action="store_true")
     search.add_argument("--n-trials", type=int, default=10, help="trials of this worker")
@@ -334,12 +375,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Interrupted(Exception):
+    """Training was stopped by SIGINT/SIGTERM, and what was learned is saved (exit code 130)."""
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         args.func(args)
     except UsageError as exc:
-        print(f"seqmarl: error: {exc}", file=sys.stderr)
+        print(f"seqmarl: error: {' '.join(str(exc).split())}", file=sys.stderr)  # one line
         return 2
+    except Interrupted as exc:
+        print(f"seqmarl: interrupted by {exc}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print(
+            "seqmarl: interrupted; a file being written was left as it was (saved files are complete)", file=sys.stderr
+        )
+        return 130
     return 0

@@ -8,6 +8,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from seqmarl import checks
 from seqmarl.joint import JointPolicy
 from seqmarl.sequential.env import SequentialEnv
 from seqmarl.sequential.options import SequentialOptions
@@ -102,8 +103,8 @@ def evaluate_joint(
         and ``model`` is not a ``JointPolicy`` (or give them as keywords).
     :return: ``(mean, std)`` of the team return, or ``(returns, lengths)``.
     """
-    if n_eval_episodes < 1:
-        raise ValueError(f"n_eval_episodes must be at least 1, got {n_eval_episodes}.")
+    checks.count("n_eval_episodes", n_eval_episodes)
+    checks.seed("seed", seed)
     if isinstance(model, JointPolicy):
         if options is not None or option_keywords:
             raise ValueError("A JointPolicy knows its options: do not pass them to evaluate_joint as well.")

@@ -21,6 +21,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from seqmarl import checks
 from seqmarl.files import atomic_path, read_archive
 from seqmarl.sequential.encoding import SequentialEncoder
 from seqmarl.sequential.options import SequentialOptions, TeamRewardFn
@@ -104,7 +105,7 @@ class JointPolicy:
         self.encoder = encoder
         self.options = resolved
         self._uses_masks = "action_masks" in inspect.signature(model.predict).parameters
-        self._rng = np.random.default_rng(seed)
+        self._rng = np.random.default_rng(checks.seed("seed", seed))
 
     @property
     def possible_agents(self) -> tuple[str, ...]:

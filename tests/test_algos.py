@@ -156,9 +156,23 @@ def test_regularizers_enter_the_loss_with_their_weights():
     policy.regularizer_scale = 0.01
     _, _, folded = policy.evaluate_actions(obs, actions)
     kl, l1 = policy.regularizers(obs)
-    # PPO adds -ent_coef * mean(entropy): the folded entropy adds mean(0.5 KL + 0.25 |V_mha|).
+    # train() runs PPO's loss with ent_coef = 1: -1 * folded = -0.01 entropy + 0.5 KL + 0.25 |V_mha|.
     expected = -0.01 * entropy + 0.5 * kl + 0.25 * l1
-    assert th.allclose(-0.01 * folded, expected, atol=1e-6)
+    assert th.allclose(-1.0 * folded, expected, atol=1e-6)
+    policy.regularizer_scale = 0.0  # no entropy bonus: the penalties alone, never divided by 0
+    _, _, folded = policy.evaluate_actions(obs, actions)
+    assert th.allclose(-1.0 * folded, 0.5 * kl + 0.25 * l1, atol=1e-6)
+
+
+def test_an_entropy_schedule_down_to_zero_trains_without_nan():
+    from seqmarl.zoo.callbacks import EntropyScheduleCallback
+
+    env = SequentialEnv(make("matrix-climbing"))
+    model = RegularizedPPO("AttentionPolicy", env, **SMALL)
+    model.learn(128, callback=EntropyScheduleCallback(start=0.01, end=0.0, end_fraction=0.3))
+    assert model.ent_coef == 0.0  # restored after each update: the schedule's value
+    assert all(th.isfinite(p).all() for p in model.policy.parameters())
+    assert np.isfinite(model.logger.name_to_value["train/kl_main"])
 
 
 def test_trains_logs_and_round_trips(tmp_path):
@@ -189,7 +203,7 @@ def test_box_and_multidiscrete_actions():
 
 
 def test_errors():
-    with pytest.raises(ValueError, match="ent_coef must be > 0"):
-        RegularizedPPO("AttentionPolicy", SequentialEnv(ToyEnv()), ent_coef=0.0)
+    with pytest.raises(ValueError, match="ent_coef must be >= 0"):
+        RegularizedPPO("AttentionPolicy", SequentialEnv(ToyEnv()), ent_coef=-0.01)
     with pytest.raises(TypeError, match="not a SequentialEnv"):
         RegularizedPPO("AttentionPolicy", ToyEnv())

@@ -85,3 +85,34 @@ def test_ppo_trains_with_it_and_tau_is_checked():
     assert isinstance(model.rollout_buffer, ExpectileRolloutBuffer) and model.rollout_buffer.tau == 0.97
     with pytest.raises(ValueError, match="tau must be in"):
         ExpectileRolloutBuffer(4, spaces.Box(-1, 1, (1,)), spaces.Discrete(2), tau=1.0)
+
+
+@pytest.mark.parametrize(
+    "algo, mode, actions",
+    [
+        ("ppo_mask", "flat", "discrete"),
+        ("ppo_mask", "dict", "discrete"),
+        ("ppo", "dict", "discrete"),
+        ("ppo", "dict", "box"),
+        ("a2c", "flat", "box"),
+    ],
+)
+def test_the_expectile_critic_works_with_masks_dict_observations_and_box_actions(algo, mode, actions):
+    from sb3_contrib import MaskablePPO
+    from stable_baselines3 import A2C, PPO
+
+    from seqmarl import SequentialEnv
+    from tests.toy_envs import TOYS
+
+    cls = {"ppo_mask": MaskablePPO, "ppo": PPO, "a2c": A2C}[algo]
+    env = SequentialEnv(TOYS["box" if actions == "box" else "masks_in_infos"](), observation_mode=mode)
+    policy = "MultiInputPolicy" if mode == "dict" else "MlpPolicy"
+    kwargs = {"n_steps": 16} if algo == "a2c" else {"n_steps": 16, "batch_size": 16, "n_epochs": 1}
+    model = cls(policy, env, rollout_buffer_class=ExpectileRolloutBuffer, rollout_buffer_kwargs={"tau": 0.9},
+                seed=0, device="cpu", **kwargs)  # fmt: skip
+    model.learn(32)
+    buffer = model.rollout_buffer
+    assert isinstance(buffer, ExpectileRolloutBuffer) and buffer.tau == 0.9
+    # the optimistic targets: returns = values + w * advantages, w = 2 tau above the value, 2 (1 - tau) below
+    weights = np.where(buffer.advantages > 0, 1.8, 0.2).astype(np.float32)
+    np.testing.assert_allclose(buffer.returns, buffer.values + weights * buffer.advantages, rtol=1e-5)

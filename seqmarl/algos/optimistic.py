@@ -31,19 +31,35 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from stable_baselines3.common.buffers import RolloutBuffer
+from gymnasium import spaces
+from sb3_contrib.common.maskable.buffers import MaskableDictRolloutBuffer, MaskableRolloutBuffer
+from stable_baselines3.common.buffers import DictRolloutBuffer, RolloutBuffer
 
 
 class ExpectileRolloutBuffer(RolloutBuffer):
     """SB3 ``RolloutBuffer`` whose value targets are the ``tau``-expectile regression targets.
 
-    Pass it to PPO / A2C / MaskablePPO as ``rollout_buffer_class`` (``rollout_buffer_kwargs``
-    gives ``tau``). Advantages are GAE(lambda) as usual, computed from the optimistic values.
+    Pass it to PPO, A2C or MaskablePPO as ``rollout_buffer_class`` (``rollout_buffer_kwargs``
+    gives ``tau``), with flat or dict observations: the buffer built is the one the algorithm
+    needs (a ``DictRolloutBuffer`` for dict observations; for Discrete / MultiDiscrete actions
+    sb3-contrib's maskable buffers, which PPO and A2C use like plain ones and MaskablePPO
+    requires), with the expectile targets. Advantages are GAE(lambda) as usual, computed from the
+    optimistic values.
 
     :param tau: expectile in [0.5, 1): 0.5 is the mean (plain PPO), values near 1 approach the max.
-    :param args: forwarded to ``RolloutBuffer``.
-    :param kwargs: forwarded to ``RolloutBuffer``.
+    :param args: forwarded to the buffer (SB3's ``buffer_size, observation_space, action_space``...).
+    :param kwargs: forwarded to the buffer.
     """
+
+    def __new__(cls, buffer_size: int, observation_space: spaces.Space, action_space: spaces.Space, *args: Any,
+                **kwargs: Any) -> ExpectileRolloutBuffer:  # fmt: skip
+        if cls is ExpectileRolloutBuffer:
+            maskable = isinstance(action_space, spaces.Discrete | spaces.MultiDiscrete | spaces.MultiBinary)
+            if isinstance(observation_space, spaces.Dict):
+                cls = MaskableExpectileDictRolloutBuffer if maskable else ExpectileDictRolloutBuffer
+            elif maskable:
+                cls = MaskableExpectileRolloutBuffer
+        return super().__new__(cls)
 
     def __init__(self, *args: Any, tau: float = 0.97, **kwargs: Any) -> None:
         if not 0.5 <= tau < 1.0:
@@ -55,3 +71,15 @@ class ExpectileRolloutBuffer(RolloutBuffer):
         super().compute_returns_and_advantage(last_values, dones)
         weights = np.where(self.advantages > 0, 2.0 * self.tau, 2.0 * (1.0 - self.tau)).astype(np.float32)
         self.returns = self.values + weights * self.advantages
+
+
+class ExpectileDictRolloutBuffer(ExpectileRolloutBuffer, DictRolloutBuffer):
+    """:class:`ExpectileRolloutBuffer` for dict observations (built by it when the observations are a ``Dict``)."""
+
+
+class MaskableExpectileRolloutBuffer(ExpectileRolloutBuffer, MaskableRolloutBuffer):
+    """:class:`ExpectileRolloutBuffer` that also stores action masks (MaskablePPO; discrete actions)."""
+
+
+class MaskableExpectileDictRolloutBuffer(ExpectileRolloutBuffer, MaskableDictRolloutBuffer):
+    """:class:`ExpectileRolloutBuffer` for dict observations that also stores action masks."""

@@ -112,7 +112,8 @@ class RegularizedAttentionPolicy(ActorCriticPolicy):
         if kl_coef < 0 or l1_coef < 0:
             raise ValueError(f"kl_coef and l1_coef must be >= 0, got {kl_coef} and {l1_coef}.")
         self.kl_coef, self.l1_coef = float(kl_coef), float(l1_coef)
-        #: set by RegularizedPPO.train(): the regularizers are folded into the entropy term
+        #: set by RegularizedPPO.train() to the entropy weight: the entropy term then carries the
+        #: regularizers (see :meth:`evaluate_actions`)
         self.regularizer_scale: float | None = None
         #: (sum of KL, sum of |V_mha|, sum of entropy, samples) since the last reset, for logging
         self.regularizer_stats = [0.0, 0.0, 0.0, 0]
@@ -167,10 +168,11 @@ class RegularizedAttentionPolicy(ActorCriticPolicy):
         self.regularizer_stats[1] += float(l1.detach().sum())
         self.regularizer_stats[2] += float(entropy.detach().sum())
         self.regularizer_stats[3] += int(kl.numel())
-        # PPO's loss has `- ent_coef * mean(entropy)`: subtracting penalty / ent_coef here adds
-        # exactly `+ mean(kl_coef * KL + l1_coef * |V_mha|)` to it, without rewriting PPO.train().
+        # RegularizedPPO.train() runs PPO's loss with ent_coef = 1, so its `- ent_coef * mean(entropy)`
+        # becomes `- mean(w * entropy) + mean(kl_coef * KL + l1_coef * |V_mha|)` with the user's entropy
+        # weight w: the penalties reach the loss whatever w is (0 included), without rewriting PPO.train().
         penalty = self.kl_coef * kl + self.l1_coef * l1
-        return values, log_prob, entropy - penalty / self.regularizer_scale
+        return values, log_prob, self.regularizer_scale * entropy - penalty
 
 
 class RegularizedPPO(PPO):
@@ -178,9 +180,10 @@ class RegularizedPPO(PPO):
 
     A thin subclass: it plugs in :class:`~seqmarl.AgentAttentionExtractor` (paper defaults: 3
     heads, latent dimension 4) and the main/MHA policy, uses entropy weight 0.01, and adds the
-    KL / L1 regularizers to PPO's loss (through the entropy term, whose weight must be > 0).
-    Logged as ``train/kl_main``, ``train/l1_value_mha`` and ``train/policy_entropy`` (PPO's own
-    ``train/entropy_loss`` then includes the regularizers divided by ``ent_coef``).
+    KL / L1 regularizers to PPO's loss (through the entropy term: any ``ent_coef >= 0`` works,
+    including an entropy schedule that ends at 0). Logged as ``train/kl_main``,
+    ``train/l1_value_mha`` and ``train/policy_entropy`` (PPO's own ``train/entropy_loss`` then is
+    ``-mean(ent_coef * entropy - penalties)``).
 
     .. code-block:: python
 
@@ -190,7 +193,7 @@ class RegularizedPPO(PPO):
 
     :param policy: ``"AttentionPolicy"`` or a :class:`RegularizedAttentionPolicy` subclass.
     :param env: a ``SequentialEnv`` or a VecEnv of them.
-    :param ent_coef: entropy weight (paper: 0.01); must be > 0.
+    :param ent_coef: entropy weight (paper: 0.01), ``>= 0``.
     :param n_heads: attention heads, if ``policy_kwargs`` does not set the extractor.
     :param latent_dim: per-head latent size, likewise.
     :param kwargs: forwarded to ``PPO`` (``policy_kwargs`` may set ``kl_coef``, ``l1_coef``, ``net_arch``...).
@@ -207,11 +210,8 @@ class RegularizedPPO(PPO):
         latent_dim: int = 4,
         **kwargs: Any,
     ) -> None:
-        if not ent_coef > 0:
-            raise ValueError(
-                f"RegularizedPPO adds its regularizers through the entropy term, so ent_coef must be > 0 "
-                f"(paper: 0.01), got {ent_coef}."
-            )
+        if not ent_coef >= 0:
+            raise ValueError(f"ent_coef must be >= 0 (paper: 0.01), got {ent_coef}.")
         policy_kwargs = dict(kwargs.pop("policy_kwargs", None) or {})
         if env is not None and "features_extractor_class" not in policy_kwargs:
             policy_kwargs.update(
@@ -222,11 +222,16 @@ class RegularizedPPO(PPO):
     def train(self) -> None:
         policy = self.policy
         assert isinstance(policy, RegularizedAttentionPolicy)
-        policy.regularizer_scale = float(self.ent_coef)
+        ent_coef = float(self.ent_coef)
+        if not ent_coef >= 0:
+            raise ValueError(f"ent_coef must be >= 0, got {ent_coef} (set by a schedule?).")
+        policy.regularizer_scale = ent_coef
         policy.regularizer_stats = [0.0, 0.0, 0.0, 0]
+        self.ent_coef = 1.0  # the entropy term now carries ent_coef itself and the penalties
         try:
             super().train()
         finally:
+            self.ent_coef = ent_coef
             policy.regularizer_scale = None
         kl_sum, l1_sum, entropy_sum, count = policy.regularizer_stats
         if count:

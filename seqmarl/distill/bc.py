@@ -35,17 +35,34 @@ def _progress(total: int, desc: str, enabled: bool) -> Any:
     return tqdm(total=total, desc=desc, disable=not enabled, leave=False, dynamic_ncols=True)
 
 
-def _split(data: Dataset, valid_fraction: float, rng: np.random.Generator) -> tuple[Dataset, Dataset]:
-    """Split by episode, so that validation measures generalization to unseen episodes."""
-    episodes = np.unique(data.episode)
-    n_valid = math.ceil(valid_fraction * len(episodes)) if valid_fraction > 0 and len(episodes) > 1 else 0
-    valid_episodes = rng.permutation(episodes)[:n_valid]
-    in_valid = np.isin(data.episode, valid_episodes)
+class EpisodeSplit:
+    """Splits datasets by episode, so that validation measures generalization to unseen episodes.
 
-    def subset(rows: np.ndarray) -> Dataset:
-        return Dataset(**{name: getattr(data, name)[rows] for name in Dataset.__dataclass_fields__})
+    An episode keeps its side across calls: one that continues from one collection (a DAgger
+    round) into the next is never part training, part validation.
 
-    return subset(~in_valid), subset(in_valid)
+    :param valid_fraction: share of each call's new episodes held out.
+    :param rng: draws which new episodes are held out.
+    """
+
+    def __init__(self, valid_fraction: float, rng: np.random.Generator) -> None:
+        self.valid_fraction, self.rng = valid_fraction, rng
+        self._valid: dict[int, bool] = {}
+
+    def __call__(self, data: Dataset) -> tuple[Dataset, Dataset]:
+        episodes = np.unique(data.episode)
+        new = np.array([e for e in episodes.tolist() if e not in self._valid], dtype=np.int64)
+        fraction = self.valid_fraction
+        n_valid = math.ceil(fraction * len(new)) if fraction > 0 and len(episodes) > 1 else 0
+        held_out = set(self.rng.permutation(new)[:n_valid].tolist())
+        self._valid.update({e: e in held_out for e in new.tolist()})
+        valid_episodes = [e for e in episodes.tolist() if self._valid[e]]
+        in_valid = np.isin(data.episode, valid_episodes)
+
+        def subset(rows: np.ndarray) -> Dataset:
+            return Dataset(**{name: getattr(data, name)[rows] for name in Dataset.__dataclass_fields__})
+
+        return subset(~in_valid), subset(in_valid)
 
 
 class _Trainer:
@@ -300,7 +317,8 @@ def distill(
     with _progress(n_samples, "rollouts", progress_bar) as bar:
         data = collector.collect(n_samples, label_greedy, behaviour, progress=bar)
     info.collect_s += time.perf_counter() - started
-    train, valid = _split(data, valid_fraction, rng)
+    split = EpisodeSplit(valid_fraction, rng)
+    train, valid = split(data)
     std = train.own.std(axis=0)
     policy.network.obs_mean.copy_(th.as_tensor(train.own.mean(axis=0)))
     policy.network.obs_std.copy_(th.as_tensor(np.where(std > 1e-6, std, 1.0)))
@@ -316,8 +334,10 @@ def distill(
         with _progress(per_round, f"DAgger {iteration} rollouts", progress_bar) as bar:
             new = collector.collect(per_round, label_greedy, policy, progress=bar)
         info.collect_s += time.perf_counter() - started
-        new_train, new_valid = _split(new, valid_fraction, rng)
-        train, valid = Dataset.concatenate([train, new_train]), Dataset.concatenate([valid, new_valid])
+        new_train, new_valid = split(new)
+        # one collector numbers steps and episodes across its calls: the ids are unique already
+        train = Dataset.concatenate([train, new_train], renumber=False)
+        valid = Dataset.concatenate([valid, new_valid], renumber=False)
         started = time.perf_counter()
         trainer.fit(train, valid, dagger_epochs, patience, f"dagger-{iteration}", info.curve, progress_bar)
         info.train_s += time.perf_counter() - started

@@ -37,8 +37,13 @@ class Dataset:
         return len(self.agent)
 
     @staticmethod
-    def concatenate(parts: Sequence[Dataset]) -> Dataset:
-        """Join datasets, renumbering steps and episodes so ids stay unique."""
+    def concatenate(parts: Sequence[Dataset], renumber: bool = True) -> Dataset:
+        """Join datasets.
+
+        :param renumber: offset each part's step and episode ids so that they stay apart (datasets
+            of different collectors); ``False`` keeps them (parts of one :class:`Collector`, whose
+            ids are unique across its calls, so an episode that spans two calls stays one).
+        """
         fields: dict[str, list[np.ndarray]] = {name: [] for name in Dataset.__dataclass_fields__}
         step_offset = episode_offset = 0
         for part in parts:
@@ -46,8 +51,9 @@ class Dataset:
                 fields[name].append(getattr(part, name))
             fields["step"].append(part.step + step_offset)
             fields["episode"].append(part.episode + episode_offset)
-            step_offset += int(part.step.max(initial=-1)) + 1
-            episode_offset += int(part.episode.max(initial=-1)) + 1
+            if renumber:
+                step_offset += int(part.step.max(initial=-1)) + 1
+                episode_offset += int(part.episode.max(initial=-1)) + 1
         return Dataset(**{name: np.concatenate(values) for name, values in fields.items()})
 
 

@@ -15,6 +15,7 @@ import torch as th
 from gymnasium import spaces
 from torch import nn
 
+from seqmarl import checks
 from seqmarl.evaluation import play_episodes
 from seqmarl.files import read_archive, write_archive
 from seqmarl.sequential.encoding import SequentialEncoder
@@ -385,8 +386,7 @@ def evaluate_decentralized(
 
     :return: ``(mean, std)`` of the team return, or ``(returns, lengths)``.
     """
-    if n_eval_episodes < 1:
-        raise ValueError(f"n_eval_episodes must be at least 1, got {n_eval_episodes}.")
+    checks.count("n_eval_episodes", n_eval_episodes)
     par_env = policy.check_env(env)
 
     def act(observations: Mapping[str, Any], infos: Mapping[str, Any], live: list[str]) -> dict[str, Any]:

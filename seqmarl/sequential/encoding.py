@@ -29,6 +29,7 @@ from gymnasium import spaces
 from seqmarl.sequential.actions import ActionRules, row_index
 from seqmarl.sequential.layout import ObservationLayout
 from seqmarl.sequential.options import ObservationMode, SequentialOptions
+from seqmarl.sequential.parallel import spec_of
 from seqmarl.sequential.serialization import space_from_dict, space_to_dict
 
 #: Observation spaces with a fixed-size flat encoding (also inside Dict/Tuple).
@@ -199,12 +200,13 @@ class SequentialEncoder:
         :return: the encoder.
         """
         options = SequentialOptions.build(options, **keywords)
-        agents = list(env.possible_agents)
+        spec = spec_of(env)
+        agents = spec.possible_agents
         return cls.from_spaces(
             agents,
-            {a: env.observation_space(a) for a in agents},
-            {a: env.action_space(a) for a in agents},
-            getattr(env, "state_space", None),
+            spec.observation_spaces,
+            spec.action_spaces,
+            spec.state_space,
             options,
             type(env).__name__,
         )

@@ -61,7 +61,15 @@ class EnvSpec(NamedTuple):
 
 
 def spec_of(env: Any) -> EnvSpec:
-    """The :class:`EnvSpec` of a PettingZoo parallel env."""
+    """The :class:`EnvSpec` of a PettingZoo parallel env.
+
+    :raises TypeError: for an env without ``possible_agents``.
+    """
+    if not hasattr(env, "possible_agents"):
+        raise TypeError(
+            f"{type(env).__name__} has no `possible_agents`: a PettingZoo ParallelEnv lists every agent it "
+            "can have in `self.possible_agents` (set it in __init__)."
+        )
     agents = list(env.possible_agents)
     return EnvSpec(
         agents,

@@ -20,6 +20,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 from typing_extensions import Unpack
 
+from seqmarl import checks
 from seqmarl.sequential.backends import EnvBatch, LocalEnvBatch
 from seqmarl.sequential.contract import ContractLevel
 from seqmarl.sequential.encoding import SequentialEncoder
@@ -78,8 +79,14 @@ class SequentialVecEnv(TransformationAttributes, VecEnv):
         **keywords: Unpack[OptionKeywords],
     ) -> None:
         self.options = SequentialOptions.build(options, **keywords)
+        n_workers = checks.count("n_workers", n_workers, minimum=0)
         if isinstance(env_fns, EnvBatch):
             batch: EnvBatch = env_fns
+        elif not isinstance(env_fns, Sequence) or not all(callable(fn) for fn in env_fns):
+            raise TypeError(
+                "env_fns must be a list of factories, each building a new PettingZoo env (e.g. "
+                "[lambda: module.parallel_env()] * 8), or an EnvBatch."
+            )
         elif n_workers > 0:
             batch = SubprocEnvBatch(list(env_fns), n_workers, start_method, main_envs, spin_s)
         elif main_envs or spin_s:
@@ -231,8 +238,8 @@ def make_sequential_vec_env(
             f"env_fn must be a factory that builds a new PettingZoo env, got {type(env_fn).__name__}: "
             "pass e.g. `lambda: my_module.parallel_env()`."
         )
-    if n_envs < 1:
-        raise ValueError(f"n_envs must be at least 1, got {n_envs}.")
+    n_envs = checks.count("n_envs", n_envs)
+    seed = checks.seed("seed", seed)
     if options is not None and wrapper_kwargs is not None:
         raise ValueError("Pass the sequential options once: `options=` or `wrapper_kwargs=`, not both.")
     resolved = SequentialOptions.build(options if options is not None else wrapper_kwargs)

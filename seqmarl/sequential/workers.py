@@ -7,6 +7,7 @@ observations travel as one array per message and joint actions as one array.
 from __future__ import annotations
 
 import multiprocessing as mp
+import signal
 import time
 from collections.abc import Callable, Iterator, Sequence
 from multiprocessing.connection import Connection
@@ -95,6 +96,8 @@ def receive(remote: Connection, spin_s: float) -> Any:
 
 def _worker(remote: Connection, parent_remote: Connection, payload: bytes, spin_s: float = 0.0) -> None:
     parent_remote.close()
+    # Ctrl-C reaches the whole process group: the main process decides (it stops training and closes us).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     batch: LocalEnvBatch | None = None
     try:
         batch = LocalEnvBatch(cloudpickle.loads(payload))

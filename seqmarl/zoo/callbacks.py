@@ -8,8 +8,9 @@ from typing import Any, cast
 
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 
+from seqmarl import checks
 from seqmarl.evaluation import ExactlyScorable, evaluate_joint, exact_score
 from seqmarl.files import atomic_path
 from seqmarl.joint import JointPolicy
@@ -213,8 +214,7 @@ class TeamEvalCallback(BaseCallback):
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
-        if n_eval_episodes < 1:
-            raise ValueError(f"n_eval_episodes must be at least 1, got {n_eval_episodes}.")
+        checks.count("n_eval_episodes", n_eval_episodes)
         self.env_fn = env_fn
         self.eval_freq = eval_freq
         self.n_eval_episodes = n_eval_episodes
@@ -236,6 +236,7 @@ class TeamEvalCallback(BaseCallback):
         self.real_steps_at_end = 0
         self._schedule = EvalSchedule(eval_freq)
         self._policy: JointPolicy | None = None
+        self._evaluating = True
 
     @property
     def last_score(self) -> float:
@@ -255,7 +256,7 @@ class TeamEvalCallback(BaseCallback):
 
     def _on_step(self) -> bool:
         steps = real_env_steps(self)
-        if not self._schedule.due(steps):
+        if not self._evaluating or not self._schedule.due(steps):
             return True
         self.evaluate(steps)
         return self._continue_training()
@@ -264,6 +265,8 @@ class TeamEvalCallback(BaseCallback):
         # On-policy algorithms update once more after the last rollout step: evaluate the final model.
         steps = real_env_steps(self)
         self.real_steps_at_end = steps
+        if not self._evaluating:
+            return
         if self.real_steps and self.real_steps[-1] == steps and self.timesteps[-1] == self.num_timesteps:
             return
         self.evaluate(steps)
@@ -271,6 +274,10 @@ class TeamEvalCallback(BaseCallback):
     def _continue_training(self) -> bool:
         """Hook for subclasses (optuna pruning): ``False`` stops training."""
         return True
+
+    def stop_evaluating(self) -> None:
+        """Evaluate no more, not even the final model (an interrupted run ends quickly)."""
+        self._evaluating = False
 
     def evaluate(self, real_steps: int) -> float:
         """Evaluate the model now, record and save the results; :return: the score."""
@@ -327,3 +334,39 @@ class TeamEvalCallback(BaseCallback):
             arrays["matrix_scores"] = np.array(self.matrix_scores)
         with atomic_path(self.log_path / EVALUATIONS_FILE) as tmp, open(tmp, "wb") as handle:
             np.savez(handle, **arrays)
+
+
+class PolicyCheckpointCallback(CheckpointCallback):
+    """SB3's ``CheckpointCallback``, saving :meth:`JointPolicy.save` zips atomically.
+
+    Same schedule and names as SB3's (``<name_prefix>_<timesteps>_steps.zip`` every ``save_freq``
+    calls); each checkpoint also holds the sequential options, so ``seqmarl train -i`` and
+    ``seqmarl enjoy --load-checkpoint`` restore it as it was trained, and an interrupted save never
+    leaves a partial file.
+
+    :param save_freq: calls (SB3 steps of the vec env) between checkpoints.
+    :param save_path: the folder.
+    :param env: the PettingZoo env (or sequential env) the model trains on.
+    :param options: the sequential options of the training env.
+    :param name_prefix: file name prefix.
+    """
+
+    def __init__(
+        self,
+        save_freq: int,
+        save_path: str | Path,
+        env: Any,
+        options: Options = None,
+        name_prefix: str = "rl_model",
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(save_freq, str(save_path), name_prefix=name_prefix, verbose=verbose)
+        self.env = env
+        self.options = SequentialOptions.build(options)
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.save_freq == 0:
+            path = JointPolicy(self.model, self.env, self.options).save(self._checkpoint_path(extension="zip"))
+            if self.verbose >= 2:
+                print(f"Saving model checkpoint to {path}")
+        return True

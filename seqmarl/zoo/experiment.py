@@ -31,20 +31,22 @@ from typing import Any
 
 import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from seqmarl.envs import make
 from seqmarl.evaluation import ExactlyScorable, evaluate_joint, exact_score
 from seqmarl.files import atomic_path
-from seqmarl.joint import JointPolicy
+from seqmarl.joint import JointPolicy, read_policy_entry
+from seqmarl.sequential.contract import ContractLevel
 from seqmarl.sequential.options import SequentialOptions
 from seqmarl.sequential.parallel import as_parallel_env
 from seqmarl.sequential.serialization import import_object
 from seqmarl.sequential.vec_env import make_sequential_vec_env
-from seqmarl.zoo.callbacks import TeamEvalCallback
+from seqmarl.zoo.callbacks import PolicyCheckpointCallback, TeamEvalCallback
 from seqmarl.zoo.hyperparams import ExperimentConfig, MissingEntryError, inject_layout, load_config, load_entry
+from seqmarl.zoo.interrupt import Interruption
 
 VecEnvClass = type[DummyVecEnv] | type[SubprocVecEnv] | None
 VEC_ENVS: dict[str, VecEnvClass] = {"sequential": None, "dummy": DummyVecEnv, "subproc": SubprocVecEnv}
@@ -130,17 +132,21 @@ def build_vec_env(
     seed: int | None,
     vec_env: str = "sequential",
     n_workers: int = 0,
+    check_env_contract: ContractLevel = "cheap",
 ) -> VecEnv:
     """The training VecEnv of a config.
 
     :param vec_env: ``"sequential"`` (:class:`~seqmarl.SequentialVecEnv`), ``"dummy"`` or ``"subproc"``
         (SB3's VecEnvs over ``SequentialEnv`` copies).
     :param n_workers: worker processes that step the PettingZoo envs of a ``"sequential"`` VecEnv.
+    :param check_env_contract: how strictly the envs' results are checked (``"full"``: ``--check-env``).
     """
     if vec_env not in VEC_ENVS:
         raise UsageError(f"Unknown --vec-env {vec_env!r}; choose one of {sorted(VEC_ENVS)}.")
     if n_workers and vec_env != "sequential":
         raise UsageError("--n-workers applies to --vec-env sequential; subproc already uses one process per env.")
+    if n_workers < 0:
+        raise UsageError(f"--n-workers must be >= 0, got {n_workers}.")
     vec_env_kwargs = {"n_workers": n_workers} if n_workers else None
     return make_sequential_vec_env(
         env_fn,
@@ -149,7 +155,32 @@ def build_vec_env(
         vec_env_cls=VEC_ENVS[vec_env],
         options=config.options,
         vec_env_kwargs=vec_env_kwargs,
+        check_env_contract=check_env_contract,
     )
+
+
+def load_model(path: str | Path, config: ExperimentConfig, vec_env: VecEnv, device: str) -> BaseAlgorithm:
+    """A saved model or checkpoint (a ``JointPolicy.save`` or SB3 zip), set to train on ``vec_env``.
+
+    :raises UsageError: for a file that cannot be read, another algorithm, or other options or spaces.
+    """
+    try:
+        if read_policy_entry(path) is not None:
+            policy = JointPolicy.load(path, env=vec_env, device=device)
+            if policy.options != config.options:
+                raise UsageError(
+                    f"{path} was trained with the options {policy.options.to_dict()}, but the config "
+                    f"{config.env_id!r} sets {config.options.to_dict()}: train it with the same options."
+                )
+            model = policy.model
+        else:
+            model = config.algo_class.load(path, device=device)
+        if not isinstance(model, config.algo_class):
+            raise UsageError(f"{path} holds a {type(model).__name__} model; pass the --algo it was trained with.")
+        model.set_env(vec_env)
+    except (ValueError, TypeError, KeyError) as exc:
+        raise exc if isinstance(exc, UsageError) else UsageError(f"Cannot continue from {path}: {exc}") from exc
+    return model
 
 
 def build_model(
@@ -215,6 +246,31 @@ class RunFolder:
     def best_model_path(self) -> Path:
         return self.path / "best_model.zip"
 
+    def checkpoint_path(self, timesteps: int) -> Path:
+        """The checkpoint saved at ``timesteps`` (``--save-freq``; SB3's ``CheckpointCallback`` names)."""
+        return self.path / f"rl_model_{timesteps}_steps.zip"
+
+    def checkpoints(self) -> list[int]:
+        """The timesteps of the run's checkpoints, in order."""
+        found = []
+        for path in self.path.glob("rl_model_*_steps.zip"):
+            middle = path.name[len("rl_model_") : -len("_steps.zip")]
+            if middle.isdigit():
+                found.append(int(middle))
+        return sorted(found)
+
+    def alternatives(self, unusable: Path) -> str:
+        """What else of this run can be loaded, for a message about ``unusable``."""
+        options = []
+        if unusable != self.model_path and self.model_path.is_file():
+            options.append("the final model (no --load-best/--load-checkpoint)")
+        if unusable != self.best_model_path and self.best_model_path.is_file():
+            options.append("--load-best")
+        options += [f"--load-checkpoint {n}" for n in self.checkpoints() if self.checkpoint_path(n) != unusable]
+        if not options:
+            return "this run has no other saved model; train it again (seqmarl train)."
+        return "use " + " or ".join(options) + "."
+
     def read_config(self) -> dict[str, Any]:
         """The run's ``config.yml`` (the merged YAML entry, ``env_kwargs`` included)."""
         return yaml.safe_load((self.path / "config.yml").read_text()) or {}
@@ -264,16 +320,27 @@ def run_training(
     extra_callbacks: list[BaseCallback] | None = None,
     eval_callback_cls: type[TeamEvalCallback] = TeamEvalCallback,
     eval_callback_kwargs: dict[str, Any] | None = None,
+    initial_model: str | Path | None = None,
+    interruption: Interruption | None = None,
+    check_env: bool = False,
 ) -> TrainingResult:
     """Train one run of ``algo`` on ``env_id`` from its YAML entry; write its files when ``run`` is given.
 
+    Everything that can refuse the run (config, env, model, callbacks) is built before the first
+    file is written, and refusals are :class:`UsageError` s.
+
     :param run: the run folder (``None``: nothing is written, as in an optuna trial).
-    :param n_timesteps: SB3 timesteps (sub-steps); ``None``: the config's.
+    :param n_timesteps: SB3 timesteps (sub-steps); ``None``: the config's (with ``initial_model``:
+        timesteps trained on top of the loaded model's).
     :param eval_freq: real env steps between evaluations (team return in the original env and, for
         matrix games, the exact greedy score); ``<= 0``: only the final evaluation.
     :param eval_episodes: episodes per evaluation.
     :param save_freq: SB3 timesteps between checkpoints (``<= 0``: none).
     :param eval_callback_cls: the evaluation callback (optuna's trials pass one that reports and prunes).
+    :param initial_model: a saved model or checkpoint to continue training (``seqmarl train -i``).
+    :param interruption: an active :class:`~seqmarl.zoo.interrupt.Interruption`: a signal stops
+        training at the next step; the model is saved and the summary says ``"interrupted": true``.
+    :param check_env: check the env's results against its spaces in full (``check_env_contract="full"``).
     :return: the model, its summary (also written to ``summary.json``) and the evaluation callback.
     """
     config, merged_env_kwargs = resolve_config(algo, env_id, overrides, env_kwargs, config_dir)
@@ -282,39 +349,50 @@ def run_training(
     def env_fn() -> Any:
         return make_env(env_id, merged_env_kwargs)
 
-    train_env = build_vec_env(env_fn, config, seed, vec_env=vec_env, n_workers=n_workers)
-    model = build_model(config, train_env, seed, device, verbose)
+    train_env = build_vec_env(env_fn, config, seed, vec_env, n_workers, "full" if check_env else "cheap")
+    try:
+        if initial_model is None:
+            model = build_model(config, train_env, seed, device, verbose)
+        else:
+            model = load_model(initial_model, config, train_env, device)
+        evaluation = eval_callback_cls(
+            env_fn,
+            eval_freq=eval_freq,
+            n_eval_episodes=eval_episodes,
+            seed=seed,
+            options=config.options,
+            log_path=None if run is None else run.path,
+            best_model_save_path=None if run is None else run.path,
+            **(eval_callback_kwargs or {}),
+        )
+    except (ValueError, TypeError) as exc:
+        train_env.close()
+        raise exc if isinstance(exc, UsageError) else UsageError(str(exc)) from exc
+    callbacks: list[BaseCallback] = [*config.callbacks, evaluation, *(extra_callbacks or [])]
+    if interruption is not None:  # first in line, so that a stop request skips the step's evaluation too
+        interruption.on_request(evaluation.stop_evaluating)
+        callbacks.insert(0, interruption.callback())
     if run is not None:
         formats = ["csv", "tensorboard"] + (["stdout"] if verbose else [])
         model.set_logger(configure(str(run.path), formats))
         saved = copy.deepcopy(config.raw)
         saved["env_kwargs"] = merged_env_kwargs
         write_text(run.path / "config.yml", yaml.safe_dump(saved, sort_keys=True))
-
-    evaluation = eval_callback_cls(
-        env_fn,
-        eval_freq=eval_freq,
-        n_eval_episodes=eval_episodes,
-        seed=seed,
-        options=config.options,
-        log_path=None if run is None else run.path,
-        best_model_save_path=None if run is None else run.path,
-        **(eval_callback_kwargs or {}),
-    )
-    callbacks: list[BaseCallback] = [*config.callbacks, evaluation, *(extra_callbacks or [])]
-    if save_freq > 0 and run is not None:
-        callbacks.append(CheckpointCallback(max(save_freq // config.n_envs, 1), str(run.path)))
+        if save_freq > 0:
+            every = max(save_freq // config.n_envs, 1)
+            callbacks.append(PolicyCheckpointCallback(every, run.path, evaluation.env, config.options))
 
     start = time.perf_counter()
     try:
-        model.learn(total, callback=callbacks, progress_bar=progress_bar)
+        model.learn(total, callback=callbacks, progress_bar=progress_bar, reset_num_timesteps=initial_model is None)
     finally:
         train_env.close()
     wall = time.perf_counter() - start
+    interrupted = interruption is not None and interruption.requested
 
     game = env_fn()
     policy = JointPolicy(model, game, config.options)
-    mean, std = evaluate_joint(policy, game, n_eval_episodes=eval_episodes, seed=seed)
+    mean, std = (None, None) if interrupted else evaluate_joint(policy, game, n_eval_episodes=eval_episodes, seed=seed)
     summary: dict[str, Any] = {
         "algo": algo,
         "env": env_id,
@@ -326,8 +404,11 @@ def run_training(
         "eval_episodes": eval_episodes,
         "best_eval_score": evaluation.best_score,
         "wall_time_s": round(wall, 2),
+        "interrupted": interrupted,
     }
-    if isinstance(game, ExactlyScorable):
+    if initial_model is not None:
+        summary["initial_model"] = str(initial_model)
+    if isinstance(game, ExactlyScorable) and not interrupted:
         summary["matrix_score"] = exact_score(policy, game)
         summary["matrix_optimum"] = float(game.exact_optimum())
         summary["first_optimal_real_step"] = evaluation.first_optimal_real_step

@@ -160,7 +160,7 @@ def load_entry(algo: str, env_id: str, config_dir: str | Path | None = None) -> 
         try:
             content = yaml.safe_load(handle) or {}
         except yaml.YAMLError as exc:
-            raise ValueError(f"{file} is not valid YAML: {exc}") from exc
+            raise ValueError(f"{file} is not valid YAML: {' '.join(str(exc).split())}") from exc
     if not isinstance(content, dict):
         raise ValueError(f"{file} must map env ids to settings, got a {type(content).__name__}.")
     if env_id not in content:
