@@ -163,8 +163,11 @@ def _load_run(args: argparse.Namespace) -> tuple[RunFolder, JointPolicy, dict[st
     try:
         if read_policy_entry(path) is not None:
             policy = JointPolicy.load(path, env=make_env(args.env, env_kwargs), device=args.device)
-        else:  # a plain SB3 zip (a checkpoint, or a run of an older seqmarl): options from config.yml
-            model = ALGOS[args.algo].load(path, device=args.device)
+        else:  # a plain SB3 zip (a run of an older seqmarl): options from config.yml
+            try:
+                model = ALGOS[args.algo].load(path, device=args.device)
+            except Exception as exc:  # SB3 raises many kinds for a file it cannot read
+                raise ValueError(f"{path} could not be loaded by {ALGOS[args.algo].__name__}.load: {exc}") from exc
             policy = JointPolicy(model, make_env(args.env, env_kwargs), options_of(config))
     except ValueError as exc:
         raise UsageError(f"{exc} ({run.alternatives(path)})") from exc

@@ -356,7 +356,10 @@ def read_policy_entry(path: str | Path) -> dict[str, Any] | None:
 
     :raises ValueError: for a file that is not a readable zip, naming it.
     """
-    entries = read_archive(path, "a readable saved model (an SB3 zip)")  # every entry's checksum
+    what = "a readable saved model (an SB3 zip)"
+    entries = read_archive(path, what)  # every entry's checksum
+    if "data" not in entries:  # a truncated file may still show a zip nested in it (torch's weights)
+        raise ValueError(f"{path} is not {what}: it is truncated, corrupted or no SB3 model file (no 'data' entry).")
     if POLICY_ENTRY not in entries:
         return None
     try:

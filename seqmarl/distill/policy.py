@@ -343,7 +343,7 @@ class DecentralizedPolicy:
         what = "a file written by DecentralizedPolicy.save()"
         entries = read_archive(path, what)
         if _META not in entries or _WEIGHTS not in entries:
-            raise ValueError(f"{path} is not {what} (no {_META} / {_WEIGHTS} entries).")
+            raise ValueError(f"{path} is not {what}: it is truncated or another file (no {_META} / {_WEIGHTS}).")
         try:
             meta = json.loads(entries[_META])
         except json.JSONDecodeError as exc:
