@@ -75,9 +75,7 @@ def main() -> None:
             ratios[e][f"{t} b/a rollout_wall"] = m["seq-dummy"]["rollout_wall"] / m["seq-batched"]["rollout_wall"]
         for p in PATHS:
             ratios[e][f"B/A {p} total_wall"] = medians["B"][e][p]["total_wall"] / medians["A"][e][p]["total_wall"]
-            ratios[e][f"B/A {p} rollout_wall"] = (
-                medians["B"][e][p]["rollout_wall"] / medians["A"][e][p]["rollout_wall"]
-            )
+            ratios[e][f"B/A {p} rollout_wall"] = medians["B"][e][p]["rollout_wall"] / medians["A"][e][p]["rollout_wall"]
         print(f"{e:12s} " + "  ".join(f"{k} {v:.3f}" for k, v in ratios[e].items() if "/c" in k or "b/a" in k))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(

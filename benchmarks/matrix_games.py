@@ -72,9 +72,7 @@ def run_one(
     )
     model_kwargs = inject_layout(config.model_kwargs, vec_env.get_attr("encoder")[0])
     model = config.algo_class(env=vec_env, seed=seed, device="cpu", **model_kwargs)
-    scorer = MatrixScoreCallback(
-        make(game, **config.env_kwargs), eval_freq=eval_freq, options=config.options
-    )
+    scorer = MatrixScoreCallback(make(game, **config.env_kwargs), eval_freq=eval_freq, options=config.options)
     wall, cpu = time.perf_counter(), time.process_time()
     model.learn(real_steps * n_agents, callback=[scorer, *config.callbacks])
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu

@@ -12,7 +12,9 @@ and, on the MPE envs, (a') ``seq-batched-2w`` (the PettingZoo envs in 2 worker p
 (a3) ``seq-batched-1w+main-spin`` (8 + 8 copies, both processes busy-polling their pipe), and
 ``sb3-floor``: T-PPO on a VecEnv with (a)'s spaces whose steps cost nothing, i.e. SB3's
 ``collect_rollouts`` plus the policy alone: the least rollout time of any VecEnv under
-unmodified SB3 PPO, so ``b / floor`` bounds what any VecEnv can gain over (b).
+unmodified SB3 PPO, so ``b / floor`` bounds what any VecEnv can gain over (b); and
+``seq-batched-nocheck``: (a) with ``check_env_contract="off"``, so ``a / a_nocheck`` is the cost of
+the default env-contract checks.
 
 Each rollout collects ``T`` real steps from each of ``n_envs`` copies: ``n_steps = T * n_agents``
 sub-steps for (a)/(b), ``n_steps = T`` for (c) (whose VecEnv has ``n_envs * n_agents`` slots),
@@ -60,6 +62,8 @@ SPLIT_PATH = "seq-batched-1w+main"
 SPIN_PATH = "seq-batched-1w+main-spin"
 #: SB3's own rollout cost on (a)'s spaces with an env that costs nothing: a floor for any T-PPO VecEnv
 FLOOR_PATH = "sb3-floor"
+#: (a) without the env-contract checks (``check_env_contract="off"``): what the default checks cost
+NOCHECK_PATH = "seq-batched-nocheck"
 
 
 def spread(n: int) -> Callable[[], Any]:
@@ -174,6 +178,8 @@ def build_vec_env(path: str, env_name: str, vmas_native: bool) -> tuple[Any, int
         return make_sequential_vec_env(env_fn, n_envs=n_envs, seed=0, vec_env_kwargs=workers), n_agents
     if path == "seq-batched":
         return make_sequential_vec_env(env_fn, n_envs=n_envs, seed=0), n_agents
+    if path == NOCHECK_PATH:
+        return make_sequential_vec_env(env_fn, n_envs=n_envs, seed=0, check_env_contract="off"), n_agents
     if path == "seq-dummy":
         return make_sequential_vec_env(env_fn, n_envs=n_envs, seed=0, vec_env_cls=DummyVecEnv), n_agents
     import supersuit as ss
@@ -199,6 +205,24 @@ def build_vec_env(path: str, env_name: str, vmas_native: bool) -> tuple[Any, int
     return SeededSB3VecEnvWrapper(vec.venv), n_agents
 
 
+def time_contract_checks() -> list[float]:
+    """Clock the env-contract checks of this (child) process: returns ``[seconds so far]``."""
+    from seqmarl.sequential.contract import EnvContract
+
+    clock = [0.0]
+    check = EnvContract.check
+
+    def timed(self: Any, *args: Any, **kwargs: Any) -> None:
+        start = time.perf_counter()
+        try:
+            check(self, *args, **kwargs)
+        finally:
+            clock[0] += time.perf_counter() - start
+
+    EnvContract.check = timed  # type: ignore[method-assign]
+    return clock
+
+
 def rss_kib(field: str) -> int:
     with open("/proc/self/status") as status:
         for line in status:
@@ -215,6 +239,7 @@ def measure(path: str, env_name: str, quick: bool, vmas_native: bool) -> dict[st
     _, n_agents, n_envs, real_steps_per_rollout, iterations = ENVS[env_name]
     if quick:
         iterations = 1
+    contract_clock = time_contract_checks() if path == "seq-batched" else None
     vec_env, n_agents = build_vec_env(path, env_name, vmas_native)
     sequential = path != "supersuit"
     n_steps = real_steps_per_rollout * (n_agents if sequential else 1)
@@ -227,6 +252,8 @@ def measure(path: str, env_name: str, quick: bool, vmas_native: bool) -> dict[st
     # worker processes only step envs during rollouts
     model.clock["rollout_cpu"] += (after.ru_utime + after.ru_stime) - (children_cpu.ru_utime + children_cpu.ru_stime)
     real = iterations * real_steps_per_rollout * n_envs
+    if contract_clock is not None:  # wall seconds inside the env-contract checks (all of them rollout time)
+        model.clock["contract_check_wall"] = contract_clock[0]
     per_1k = {key: value / real * 1000 for key, value in model.clock.items()}
     return {
         **per_1k,
@@ -277,6 +304,7 @@ def main() -> None:
         e: PATHS
         + (() if args.no_workers or not e.startswith("spread") else (MP_PATH, SPLIT_PATH, SPIN_PATH))
         + (() if e == "vmas-balance" else (FLOOR_PATH,))
+        + ((NOCHECK_PATH,) if e.startswith("spread") else ())
         for e in args.envs
     }
     raw: dict[str, dict[str, list[dict[str, float]]]] = {e: {p: [] for p in paths[e]} for e in args.envs}
@@ -315,6 +343,16 @@ def main() -> None:
         if SPIN_PATH in med:
             ratios[e]["a3/c total_wall"] = med[SPIN_PATH]["total_wall"] / med["supersuit"]["total_wall"]
             ratios[e]["b/a3 rollout_wall"] = med["seq-dummy"]["rollout_wall"] / med[SPIN_PATH]["rollout_wall"]
+        checks = [
+            m["contract_check_wall"] / m["rollout_wall"] for m in raw[e]["seq-batched"] if "contract_check_wall" in m
+        ]
+        if checks:  # measured inside (a): the share of its rollout spent in the default checks
+            ratios[e]["contract checks % of a rollout_wall"] = 100 * statistics.median(checks)
+        if NOCHECK_PATH in med:  # the cost of the default env-contract checks, side by side
+            ratios[e]["a/a_nocheck rollout_wall"] = (
+                med["seq-batched"]["rollout_wall"] / med[NOCHECK_PATH]["rollout_wall"]
+            )
+            ratios[e]["a/a_nocheck total_wall"] = med["seq-batched"]["total_wall"] / med[NOCHECK_PATH]["total_wall"]
         if FLOOR_PATH in med:
             # the most any VecEnv could gain over (b) under unmodified SB3 PPO
             ratios[e]["b/floor rollout_wall"] = med["seq-dummy"]["rollout_wall"] / med[FLOOR_PATH]["rollout_wall"]
@@ -335,7 +373,7 @@ def main() -> None:
         f"a3 = {SPIN_PATH}, floor = {FLOOR_PATH}; CPU of a'/a''/a3 includes their workers)"
     )
     for e in args.envs:
-        print(f"{e:14s} " + "  ".join(f"{k} {v:.2f}x" for k, v in ratios[e].items()))
+        print(f"{e:14s} " + "  ".join(f"{k} {v:.2f}" + ("" if "%" in k else "x") for k, v in ratios[e].items()))
 
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     with open(args.out, "w") as f:

@@ -56,9 +56,7 @@ def train_and_score(settings: dict[str, Any], seed: int, real_steps: int, game_i
     game = make(game_id)
     n_agents = len(game.possible_agents)
     options = {"order": settings["order"]}
-    vec_env = make_sequential_vec_env(
-        lambda: make(game_id), n_envs=settings["n_envs"], seed=seed, options=options
-    )
+    vec_env = make_sequential_vec_env(lambda: make(game_id), n_envs=settings["n_envs"], seed=seed, options=options)
     width = settings["net_width"]
     model = PPO(
         "MlpPolicy",

@@ -96,6 +96,12 @@ class EnvContract:
         self.possible = frozenset(possible_agents)
         self._order = list(possible_agents)
         self.spaces = dict(observation_spaces)
+        # array spaces: (shape, dtype kinds) for a check without a function call per observation
+        self._arrays = {
+            agent: (space.shape, "biuf" if isinstance(space, spaces.Box) else "biu")
+            for agent, space in self.spaces.items()
+            if isinstance(space, spaces.Box | spaces.MultiDiscrete | spaces.MultiBinary)
+        }
 
     def check(
         self,
@@ -118,29 +124,50 @@ class EnvContract:
         """
         if self.level == "off":
             return
-        when = "at reset()" if real_step == 0 else f"at real env step {real_step}"
-        where = f"{when} (env copy {copy})"
+        possible = self.possible
+        if not (possible.issuperset(agents) and possible.issuperset(observations)) or (
+            rewards is not None and not possible.issuperset(rewards)
+        ):
+            self._unknown_agent(agents, observations, rewards, real_step, copy)
+        full, arrays = self.level == "full", self._arrays
+        for agent in live:
+            value = observations.get(agent) if isinstance(observations, dict) else observations[agent]
+            if not full:  # the common case first: a numpy array of the declared shape and dtype kind
+                expected = arrays.get(agent)
+                if expected is not None and type(value) is np.ndarray and value.shape == expected[0]:
+                    if value.dtype.kind in expected[1]:
+                        continue
+            self._check_value(agent, value, observations, real_step, copy, full)
+
+    @staticmethod
+    def _where(real_step: int, copy: int) -> str:
+        return f"{'at reset()' if real_step == 0 else f'at real env step {real_step}'} (env copy {copy})"
+
+    def _unknown_agent(self, agents: Sequence[str], observations: Mapping[str, Any],
+                       rewards: Mapping[str, Any] | None, real_step: int, copy: int) -> None:  # fmt: skip
         for what, names in (("agents", agents), ("observations", observations), ("rewards", rewards or ())):
             if not self.possible.issuperset(names):
                 unknown = sorted(set(names) - self.possible, key=str)
                 raise ValueError(
-                    f"The env reports agent {unknown[0]!r} in its {what} {where}, but it is not one of "
-                    f"possible_agents {self._order}: every agent an env can have must be in possible_agents."
+                    f"The env reports agent {unknown[0]!r} in its {what} {self._where(real_step, copy)}, but it is "
+                    f"not one of possible_agents {self._order}: every agent an env can have must be in possible_agents."
                 )
-        missing = [agent for agent in live if agent not in observations]
-        if missing:
+
+    def _check_value(self, agent: str, value: Any, observations: Mapping[str, Any], real_step: int, copy: int,
+                     full: bool) -> None:  # fmt: skip
+        where = self._where(real_step, copy)
+        if agent not in observations:
+            missing = [agent]
             raise ValueError(
                 f"The env returned no observation for the live agents {missing} {where}: a PettingZoo env "
                 "returns an observation for every agent in `agents`."
             )
-        full = self.level == "full"
-        for agent in live:
-            space, value = self.spaces[agent], observations[agent]
-            problem = _cheap_problem(space, value)
-            if problem is None and full and not space.contains(value):
-                problem = f"{value!r} is outside it (bounds or dtype)"
-            if problem is not None:
-                raise ValueError(
-                    f"Agent {agent!r}'s observation {where} does not fit its observation space {space}: "
-                    f"{problem}. Fix the env or its observation_space()."
-                )
+        space = self.spaces[agent]
+        problem = _cheap_problem(space, value)
+        if problem is None and full and not space.contains(value):
+            problem = f"{value!r} is outside it (bounds or dtype)"
+        if problem is not None:
+            raise ValueError(
+                f"Agent {agent!r}'s observation {where} does not fit its observation space {space}: "
+                f"{problem}. Fix the env or its observation_space()."
+            )

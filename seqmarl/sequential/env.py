@@ -24,8 +24,10 @@ class EpisodeOverError(ResetNeeded, ValueError):
 def transformed_gamma(gamma: float, n_agents: int) -> float:
     """Discount factor of the transformed MDP: ``gamma ** (1 / n_agents)``.
 
-    A real env step takes ``n_agents`` sub-steps, so one real step is discounted by ``gamma``
-    as in the original problem (Definition A.1 of the paper).
+    A real env step of all agents takes ``n_agents`` sub-steps, so it is discounted by ``gamma``
+    as in the original problem (Definition A.1 of the paper). With departures, a round of
+    ``k < n_agents`` live agents takes ``k`` sub-steps: that real step is discounted by
+    ``gamma ** (k / n_agents)``.
 
     :param gamma: discount factor of the multi-agent problem, in (0, 1].
     :param n_agents: number of agents (sub-steps per real step).
