@@ -48,9 +48,9 @@ PATHS: dict[str, dict[str, Any]] = {
 
 
 def spread(n: int) -> Callable[[], Any]:
-    from mpe2 import simple_spread_v3
+    from seqmarl.envs import make
 
-    return lambda: simple_spread_v3.parallel_env(N=n, max_cycles=25)
+    return lambda: make("mpe2/simple_spread_v3", N=n, max_cycles=25)  # simple_spread_v4 in mpe2 >= 1.2
 
 
 def raw_env(env_fn: Callable[[], Any], rounds: int, seed: int) -> float:

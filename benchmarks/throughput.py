@@ -67,9 +67,9 @@ NOCHECK_PATH = "seq-batched-nocheck"
 
 
 def spread(n: int) -> Callable[[], Any]:
-    from mpe2 import simple_spread_v3
+    from seqmarl.envs import make
 
-    return lambda: simple_spread_v3.parallel_env(N=n, max_cycles=25)
+    return lambda: make("mpe2/simple_spread_v3", N=n, max_cycles=25)  # simple_spread_v4 in mpe2 >= 1.2
 
 
 def balance() -> Callable[[], Any]:

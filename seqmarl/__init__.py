@@ -5,6 +5,7 @@ learner picks the agents' actions one after another, so that unmodified Stable-B
 algorithms (PPO, A2C, DQN, QR-DQN, MaskablePPO...) keep their single-agent guarantees.
 """
 
+from seqmarl import envs
 from seqmarl.distill import DecentralizedPolicy, DistillInfo, distill, evaluate_decentralized
 from seqmarl.evaluation import evaluate_joint
 from seqmarl.joint import JointPolicy
@@ -33,6 +34,7 @@ __all__ = [
     "SequentialVecEnv",
     "__version__",
     "distill",
+    "envs",
     "evaluate_decentralized",
     "evaluate_joint",
     "make_sequential_vec_env",

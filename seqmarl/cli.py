@@ -14,7 +14,9 @@ returns a PettingZoo env. Mistakes in the input are reported in one line, with e
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
+import os
 import shutil
 import signal
 import sys
@@ -24,6 +26,7 @@ from typing import Any, cast
 import yaml
 
 from seqmarl.envs import MatrixGame, registered_ids
+from seqmarl.evaluation import MAX_EPISODE_STEPS, EpisodeLimitError
 from seqmarl.joint import JointPolicy, read_policy_entry
 from seqmarl.zoo.experiment import (
     RunFolder,
@@ -32,6 +35,7 @@ from seqmarl.zoo.experiment import (
     options_of,
     resolve_config,
     run_training,
+    wrappers_of,
     write_text,
 )
 from seqmarl.zoo.hyperparams import ALGOS
@@ -67,7 +71,8 @@ def train(args: argparse.Namespace) -> None:
     check_budgets(args)
     if args.trained_agent is not None and not Path(args.trained_agent).is_file():
         raise UsageError(f"-i {args.trained_agent}: no such file (a saved model or checkpoint zip).")
-    resolve_config(args.algo, args.env, overrides, env_kwargs, args.conf)  # the env id, the YAML and its keys
+    # the env id, the YAML and its keys, before a run folder is created
+    resolve_config(args.algo, args.env, overrides, env_kwargs, args.conf, warn=_warning)
     new_folders = [p for p in (Path(args.log_folder) / args.algo, Path(args.log_folder)) if not p.exists()]
     run = RunFolder.create(args.log_folder, args.algo, args.env)
     with Interruption() as interruption:
@@ -94,6 +99,7 @@ def train(args: argparse.Namespace) -> None:
                 initial_model=args.trained_agent,
                 interruption=interruption,
                 check_env=args.check_env,
+                eval_callback_kwargs={"max_episode_steps": args.max_episode_steps},
             )
         except UsageError:  # a run refused before training leaves no folder behind
             shutil.rmtree(run.path)
@@ -106,6 +112,10 @@ def train(args: argparse.Namespace) -> None:
     if interruption.requested:
         name = signal.Signals(interruption.signal).name if interruption.signal else "a signal"
         raise Interrupted(f"{name}: training stopped at {result.summary['sub_steps']} timesteps; saved to {run.path}")
+
+
+def _warning(line: str) -> None:
+    print(f"seqmarl: warning: {line}", file=sys.stderr)
 
 
 def check_budgets(args: argparse.Namespace) -> None:
@@ -162,13 +172,13 @@ def _load_run(args: argparse.Namespace) -> tuple[RunFolder, JointPolicy, dict[st
     env_kwargs = {**(config.get("env_kwargs") or {}), **parse_key_values(args.env_kwargs, "--env-kwargs")}
     try:
         if read_policy_entry(path) is not None:
-            policy = JointPolicy.load(path, env=make_env(args.env, env_kwargs), device=args.device)
+            policy = JointPolicy.load(path, env=make_env(args.env, env_kwargs, wrappers_of(config)), device=args.device)
         else:  # a plain SB3 zip (a run of an older seqmarl): options from config.yml
             try:
                 model = ALGOS[args.algo].load(path, device=args.device)
             except Exception as exc:  # SB3 raises many kinds for a file it cannot read
                 raise ValueError(f"{path} could not be loaded by {ALGOS[args.algo].__name__}.load: {exc}") from exc
-            policy = JointPolicy(model, make_env(args.env, env_kwargs), options_of(config))
+            policy = JointPolicy(model, make_env(args.env, env_kwargs, wrappers_of(config)), options_of(config))
     except ValueError as exc:
         raise UsageError(f"{exc} ({run.alternatives(path)})") from exc
     return run, policy, env_kwargs
@@ -179,7 +189,7 @@ def enjoy(args: argparse.Namespace) -> None:
     from seqmarl.zoo.callbacks import EpisodeResults
 
     run, policy, env_kwargs = _load_run(args)
-    env = make_env(args.env, env_kwargs)
+    env = make_env(args.env, env_kwargs, wrappers_of(run.read_config()))
     returns, lengths = cast(
         EpisodeResults,
         evaluate_joint(
@@ -189,6 +199,7 @@ def enjoy(args: argparse.Namespace) -> None:
             deterministic=not args.stochastic,
             seed=args.seed,
             return_episode_rewards=True,
+            max_episode_steps=args.max_episode_steps,
         ),
     )
     summary: dict[str, Any] = {
@@ -212,28 +223,36 @@ def distill_command(args: argparse.Namespace) -> None:
     from seqmarl.evaluation import evaluate_joint
 
     run, joint, env_kwargs = _load_run(args)
-    policy = distill(
-        joint,
-        lambda: make_env(args.env, env_kwargs),
-        n_samples=args.n_samples,
-        dagger_iterations=args.dagger,
-        seed=args.seed,
-        progress_bar=args.progress,
-        device=args.device,
-    )
+    config = run.read_config()
+    wrappers = wrappers_of(config)
+    # the entry's `distill` settings, then the flags given on the command line
+    settings = {
+        **(config.get("distill") or {}),
+        "seed": args.seed,
+        "progress_bar": args.progress,
+        "device": args.device,
+    }
+    if args.n_samples is not None:
+        settings["n_samples"] = args.n_samples
+    if args.dagger is not None:
+        settings["dagger_iterations"] = args.dagger
+    try:
+        policy = distill(joint, lambda: make_env(args.env, env_kwargs, wrappers), **settings)
+    except (TypeError, ValueError) as exc:
+        raise UsageError(f"distill refused the settings {settings} of {run.path / 'config.yml'}: {exc}") from exc
     out = run.path / "decentralized.pt"
     policy.save(out)
     joint_mean, _ = evaluate_joint(
-        joint, make_env(args.env, env_kwargs), n_eval_episodes=args.eval_episodes, seed=args.seed
+        joint, make_env(args.env, env_kwargs, wrappers), n_eval_episodes=args.eval_episodes, seed=args.seed
     )
     mean, std = evaluate_decentralized(
-        policy, make_env(args.env, env_kwargs), n_eval_episodes=args.eval_episodes, seed=args.seed
+        policy, make_env(args.env, env_kwargs, wrappers), n_eval_episodes=args.eval_episodes, seed=args.seed
     )
     summary = {
         "run": str(run.path),
         "policy": str(out),
-        "samples": args.n_samples,
-        "dagger_iterations": args.dagger,
+        "samples": policy.info.n_samples,
+        "dagger_iterations": settings.get("dagger_iterations", 0),
         "agreement": policy.info.agreement,
         "sequential_return_mean": joint_mean,
         "decentralized_return_mean": mean,
@@ -301,6 +320,19 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
     p.add_argument("--device", default="cpu")
     p.add_argument("--verbose", type=int, default=0)
+    p.add_argument(
+        "--gym-packages",
+        nargs="*",
+        default=[],
+        metavar="MODULE",
+        help="modules to import first (e.g. packages that register envs)",
+    )
+    p.add_argument(
+        "--max-episode-steps",
+        type=int,
+        default=MAX_EPISODE_STEPS,
+        help="an evaluation episode longer than this is an error (an env without a time limit)",
+    )
 
 
 def _add_run_choice(p: argparse.ArgumentParser) -> None:
@@ -359,8 +391,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = commands.add_parser("distill", help="distill a trained run into decentralized per-agent policies")
     _add_common(p)
     _add_run_choice(p)
-    p.add_argument("--n-samples", type=int, default=20_000, help="agent decisions recorded for cloning")
-    p.add_argument("--dagger", type=int, default=0, help="DAgger rounds")
+    p.add_argument(
+        "--n-samples",
+        type=int,
+        default=None,
+        help="agent decisions recorded for cloning (default: the config's `distill` entry, else 20000)",
+    )
+    p.add_argument("--dagger", type=int, default=None, help="DAgger rounds (default: the config's, else 0)")
     p.add_argument("--eval-episodes", type=int, default=100)
     p.add_argument("-P", "--progress", action="store_true")
     p.set_defaults(func=distill_command)
@@ -383,9 +420,17 @@ class Interrupted(Exception):
 
 
 def main(argv: list[str] | None = None) -> int:
+    # `python -m seqmarl` finds modules in the current folder; so does the `seqmarl` script
+    if os.getcwd() not in sys.path and "" not in sys.path:
+        sys.path.insert(0, os.getcwd())
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        for module in getattr(args, "gym_packages", None) or []:
+            try:
+                importlib.import_module(module)
+            except ImportError as exc:
+                raise UsageError(f"--gym-packages {module}: cannot import it ({exc}).") from exc
         args.func(args)
     except UsageError as exc:
         print(f"seqmarl: error: {' '.join(str(exc).split())}", file=sys.stderr)  # one line
@@ -393,6 +438,9 @@ def main(argv: list[str] | None = None) -> int:
     except Interrupted as exc:
         print(f"seqmarl: interrupted by {exc}", file=sys.stderr)
         return 130
+    except EpisodeLimitError as exc:
+        print(f"seqmarl: error: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(
             "seqmarl: interrupted; a file being written was left as it was (saved files are complete)", file=sys.stderr

@@ -7,13 +7,16 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.vec_env import VecEnv
 
 from seqmarl import checks
 from seqmarl.joint import JointPolicy
+from seqmarl.sequential.backends import EnvBatch
 from seqmarl.sequential.env import SequentialEnv
 from seqmarl.sequential.options import SequentialOptions
 from seqmarl.sequential.parallel import as_parallel_env
 from seqmarl.sequential.round import live_agents
+from seqmarl.sequential.vec_env import SequentialVecEnv
 
 #: ``act(observations) -> {agent: action}``: a deterministic joint policy, as an exact scorer takes it
 ActFn = Callable[[dict[str, Any]], Mapping[str, Any]]
@@ -42,6 +45,15 @@ def exact_score(policy: JointPolicy, env: Any) -> float | None:
     return float(env.exact_score(lambda observations: policy.predict(observations, deterministic=True)))
 
 
+#: the default guard of the evaluation loop: an episode still running after this many real
+#: steps is taken for one that never ends (an env without a time limit)
+MAX_EPISODE_STEPS = 100_000
+
+
+class EpisodeLimitError(RuntimeError):
+    """An evaluation episode ran past ``max_episode_steps`` real steps (the env never ends it)."""
+
+
 def play_episodes(
     par_env: Any,
     possible_agents: Sequence[str],
@@ -49,6 +61,7 @@ def play_episodes(
     options: SequentialOptions,
     n_episodes: int,
     seed: int | None = None,
+    max_episode_steps: int | None = MAX_EPISODE_STEPS,
 ) -> tuple[list[float], list[int]]:
     """Play episodes in a PettingZoo env; the one evaluation loop of joint and decentralized policies.
 
@@ -58,7 +71,9 @@ def play_episodes(
     :param options: the sequential options whose team reward aggregates a step's rewards.
     :param n_episodes: number of episodes; episode ``i`` is reset with ``seed + i``.
     :param seed: base seed (``None``: unseeded).
+    :param max_episode_steps: the guard against an episode that never ends (``None``: none).
     :return: per-episode team returns and lengths in real steps.
+    :raises EpisodeLimitError: when an episode runs past ``max_episode_steps``.
     """
     returns: list[float] = []
     lengths: list[int] = []
@@ -72,6 +87,12 @@ def play_episodes(
             length += 1
             total += options.checked_team_reward(rewards, length)
             live = live_agents(possible_agents, par_env.agents, terminations, truncations)
+            if max_episode_steps is not None and live and length >= max_episode_steps:
+                raise EpisodeLimitError(
+                    f"An evaluation episode of {type(par_env).__name__} did not end after {length} real steps: the "
+                    "env has no time limit. Give it one (e.g. max_steps= or max_cycles=, or a PettingZoo wrapper) "
+                    "or raise max_episode_steps (seqmarl enjoy --max-episode-steps)."
+                )
         returns.append(total)
         lengths.append(length)
     return returns, lengths
@@ -85,6 +106,7 @@ def evaluate_joint(
     seed: int | None = None,
     return_episode_rewards: bool = False,
     options: SequentialOptions | Mapping[str, Any] | None = None,
+    max_episode_steps: int | None = MAX_EPISODE_STEPS,
     **option_keywords: Any,
 ) -> tuple[float, float] | tuple[list[float], list[int]]:
     """Team return of a sequentially trained model in the original PettingZoo env.
@@ -94,14 +116,18 @@ def evaluate_joint(
     step.
 
     :param model: the model (or a :class:`~seqmarl.JointPolicy` of it, which knows its options).
-    :param env: a PettingZoo env, or a ``SequentialEnv`` (its PettingZoo env is used).
+    :param env: a PettingZoo env, a ``SequentialEnv`` (its PettingZoo env is used), or a
+        ``SequentialVecEnv`` (possibly in SB3 wrappers): its envs play the episodes side by side
+        (a VMAS batch too), and it is reset at the end.
     :param n_eval_episodes: number of episodes.
     :param deterministic: greedy or stochastic actions.
     :param seed: episode ``i`` is reset with ``seed + i`` (``None``: unseeded).
     :param return_episode_rewards: return the per-episode returns and lengths (in real steps).
     :param options: the options the model was trained with, when ``env`` is a PettingZoo env
         and ``model`` is not a ``JointPolicy`` (or give them as keywords).
+    :param max_episode_steps: the guard against an episode that never ends (``None``: none).
     :return: ``(mean, std)`` of the team return, or ``(returns, lengths)``.
+    :raises EpisodeLimitError: when an episode runs past ``max_episode_steps``.
     """
     checks.count("n_eval_episodes", n_eval_episodes)
     checks.seed("seed", seed)
@@ -111,6 +137,21 @@ def evaluate_joint(
         policy = model
     else:
         policy = JointPolicy(model, env, options, **option_keywords)
+    vec_env = getattr(env, "unwrapped", None)
+    if isinstance(env, VecEnv) and isinstance(vec_env, SequentialVecEnv):
+        returns, lengths = _batch_episodes(vec_env.batch, policy, n_eval_episodes, deterministic, seed,
+                                           max_episode_steps)  # fmt: skip
+        env.reset()  # the envs were played: back to the start of a fresh episode, as the vec env expects
+    else:
+        returns, lengths = _episodes(env, policy, n_eval_episodes, deterministic, seed, max_episode_steps)
+    if return_episode_rewards:
+        return returns, lengths
+    return float(np.mean(returns)), float(np.std(returns))
+
+
+def _episodes(
+    env: Any, policy: JointPolicy, n: int, deterministic: bool, seed: int | None, max_episode_steps: int | None
+) -> tuple[list[float], list[int]]:
     par_env = env.parallel_env if isinstance(env, SequentialEnv) else as_parallel_env(env)
     if tuple(par_env.possible_agents) != policy.possible_agents:
         raise ValueError(
@@ -122,7 +163,44 @@ def evaluate_joint(
         state = par_env.state() if policy.encoder.includes_state else None
         return policy.predict(observations, deterministic, infos=infos, state=state, agents=live)
 
-    returns, lengths = play_episodes(par_env, policy.possible_agents, act, policy.options, n_eval_episodes, seed)
-    if return_episode_rewards:
-        return returns, lengths
-    return float(np.mean(returns)), float(np.std(returns))
+    return play_episodes(par_env, policy.possible_agents, act, policy.options, n, seed, max_episode_steps)
+
+
+def _batch_episodes(
+    batch: EnvBatch, policy: JointPolicy, n: int, deterministic: bool, seed: int | None, max_episode_steps: int | None
+) -> tuple[list[float], list[int]]:
+    """The episodes of :func:`play_episodes`, played by the envs of a batch side by side.
+
+    Every copy resets and steps together (a VMAS batch steps all at once); episode ``k`` is the
+    ``k % num_envs``-th copy's of wave ``k // num_envs``, reset with ``seed + k``.
+    """
+    agents, options, with_state = policy.possible_agents, policy.options, policy.encoder.includes_state
+    if tuple(batch.spec.possible_agents) != agents:
+        raise ValueError(f"The vec env's agents {batch.spec.possible_agents} differ from the policy's {list(agents)}.")
+    copies = list(range(batch.num_envs))
+    returns: list[float] = []
+    lengths: list[int] = []
+    while len(returns) < n:
+        first = len(returns)
+        seeds = [None if seed is None else seed + first + i for i in copies]
+        results: list[Any] = batch.reset(copies, seeds, [None] * len(copies), with_state)
+        live = [live_agents(agents, r.agents) for r in results]
+        totals, steps = [0.0] * len(copies), [0] * len(copies)
+        while any(live):
+            active = [i for i in copies if live[i]]
+            joints = policy.predict_batch(
+                [results[i].observations for i in active], deterministic, [results[i].infos for i in active],
+                [results[i].state for i in active] if with_state else None, [live[i] for i in active],
+            )  # fmt: skip
+            for i, result in zip(active, batch.step(active, joints, with_state), strict=True):
+                results[i] = result
+                steps[i] += 1
+                totals[i] += options.checked_team_reward(result.rewards, steps[i])
+                live[i] = live_agents(agents, result.agents, result.terminations, result.truncations)
+                if max_episode_steps is not None and live[i] and steps[i] >= max_episode_steps:
+                    raise EpisodeLimitError(
+                        f"An evaluation episode did not end after {steps[i]} real steps: the env has no time limit."
+                    )
+        returns += totals[: n - first]
+        lengths += steps[: n - first]
+    return returns, lengths

@@ -4,6 +4,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -157,3 +158,48 @@ def test_enjoy_without_a_run_names_the_fix(tmp_path):
     result = run_cli("enjoy", "--algo", "dqn", "--env", "matrix-table1", cwd=tmp_path)
     assert result.returncode == 2
     assert "train one first" in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_parallel_wrappers_and_distill_settings_come_from_the_yaml(tmp_path):
+    import yaml
+
+    (tmp_path / "ppo.yml").write_text(yaml.safe_dump({"matrix-climbing": {
+        "n_envs": 4, "n_steps": 16, "batch_size": 32, "n_timesteps": 256,
+        "parallel_wrappers": [{"supersuit.clip_reward_v0": {"lower_bound": -1, "upper_bound": 1}}],
+        "distill": {"n_samples": 300, "epochs": 2, "n_envs": 4}}}))  # fmt: skip
+    trained = run_cli("train", "--env", "matrix-climbing", "-conf", "ppo.yml", cwd=tmp_path)
+    assert trained.returncode == 0, trained.stderr
+    summary = last_json(trained.stdout)
+    assert -1.0 <= summary["team_return_mean"] <= 1.0  # climbing pays up to 11: clipped to [-1, 1] by the wrapper
+    distilled = run_cli("distill", "--env", "matrix-climbing", "--eval-episodes", "3", cwd=tmp_path)
+    assert distilled.returncode == 0, distilled.stderr
+    assert last_json(distilled.stdout)["samples"] >= 300  # the entry's n_samples, not the default 20000
+
+
+def test_errors_name_the_file_and_a_fallback_to_default_says_so(tmp_path):
+    (tmp_path / "mine.yml").write_text("matrix-climbing:\n  nsteps: 8\n")
+    refused = run_cli("train", "--env", "matrix-climbing", "-conf", "mine.yml", cwd=tmp_path)
+    assert refused.returncode == 2 and "mine.yml" in refused.stderr and "nsteps" in refused.stderr
+    fallback = run_cli(
+        "train", "--env", "matrix-table1", "-n", "64", "--eval-freq", "0", "--eval-episodes", "1", cwd=tmp_path
+    )
+    assert fallback.returncode == 0
+    assert "has no entry for 'matrix-table1': training with its `default` entry" in fallback.stderr
+
+
+def test_the_console_script_sees_modules_in_the_current_folder(tmp_path):
+
+    (tmp_path / "my_envs.py").write_text(
+        "from seqmarl.envs import make\n\ndef climbing():\n    return make('matrix-climbing')\n"
+    )
+    (tmp_path / "registers.py").write_text(
+        "from seqmarl.envs import make, register\nregister('my-game', lambda: make('matrix-table1'))\n"
+    )
+    script = str(Path(sys.executable).parent / "seqmarl")  # the console script of this environment
+    common = ["-n", "64", "--eval-freq", "0", "--eval-episodes", "1"]
+    by_path = subprocess.run([script, "train", "--env", "my_envs:climbing", *common], cwd=tmp_path,
+                             capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert by_path.returncode == 0, by_path.stderr
+    registered = subprocess.run([script, "train", "--env", "my-game", "--gym-packages", "registers", *common],
+                                cwd=tmp_path, capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert registered.returncode == 0, registered.stderr

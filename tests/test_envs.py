@@ -387,16 +387,16 @@ def test_unknown_id_suggests_close_match() -> None:
 
 def test_mpe2_env() -> None:
     pytest.importorskip("mpe2")
-    env = make("mpe2/simple_spread_v3", N=3)
-    obs, _ = env.reset(seed=0)
-    assert len(obs) == 3
-    assert "mpe2/simple_spread_v3" in registered_ids()
-    with pytest.raises(ValueError, match="Did you mean 'mpe2/simple_spread_v3'"):
-        make("mpe2/simple_sprad_v3")
+    env = make("mpe2/simple_spread_v3", N=3)  # mpe2 >= 1.2 names it simple_spread_v4: built with a warning
+    assert len(env.possible_agents) == 3
+    spread = next(i for i in registered_ids() if i.startswith("mpe2/simple_spread_v"))
+    assert make(spread, N=2).possible_agents == ["agent_0", "agent_1"]
+    with pytest.raises(ValueError, match=f"Did you mean '{spread}'"):
+        make(spread.replace("spread", "sprad"))
 
 
 def test_missing_mpe2_says_how_to_install(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "mpe2", None)  # makes `import mpe2` fail as if absent
-    with pytest.raises(ImportError, match="pip install mpe2"):
+    with pytest.raises(ImportError, match=r'pip install "seqmarl\[mpe2\]"'):
         make("mpe2/simple_spread_v3")
     assert not any(env_id.startswith("mpe2/") for env_id in registered_ids())

@@ -1,5 +1,6 @@
 """Evaluation in the original env: exact scores through the ExactlyScorable protocol, team returns."""
 
+import numpy as np
 import pytest
 from stable_baselines3 import PPO
 
@@ -48,3 +49,36 @@ def test_evaluate_joint_takes_the_options_once():
     assert evaluate_joint(model, ToyEnv(episode_length=4), n_eval_episodes=2, seed=0, order="random") == (10.0, 0.0)
     with pytest.raises(ValueError, match="A JointPolicy knows its options"):
         evaluate_joint(policy, ToyEnv(), order="random")
+
+
+def test_a_sequential_vec_env_evaluates_like_its_raw_env_and_a_vmas_batch_evaluates_too():
+    from seqmarl import make_sequential_vec_env
+
+    vec_env = make_sequential_vec_env(lambda: ToyEnv(episode_length=3, departures={"a1": 2}), n_envs=3, seed=0)
+    model = PPO("MlpPolicy", vec_env, n_steps=16, seed=0, device="cpu")
+    policy = JointPolicy(model, vec_env)  # the options and encoder of the vec env
+    batched = evaluate_joint(policy, vec_env, n_eval_episodes=5, seed=4, return_episode_rewards=True)
+    raw = evaluate_joint(policy, ToyEnv(episode_length=3, departures={"a1": 2}), n_eval_episodes=5, seed=4,
+                         return_episode_rewards=True)  # fmt: skip
+    assert batched == raw
+    vec_env.step(np.zeros(3, dtype=np.int64))  # reset after the evaluation: usable again
+    pytest.importorskip("vmas")
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from seqmarl import SequentialVecEnv
+    from seqmarl.adapters.vmas import VmasEnvBatch
+
+    vmas = VecMonitor(SequentialVecEnv(VmasEnvBatch("balance", 4, max_steps=5, seed=0)))
+    returns, lengths = evaluate_joint(PPO("MlpPolicy", vmas, n_steps=8, device="cpu"), vmas, n_eval_episodes=6,
+                                      seed=0, return_episode_rewards=True)  # fmt: skip
+    assert len(returns) == 6 and lengths == [5] * 6
+
+
+def test_infos_are_copied_so_gymnasiums_checker_passes_on_envs_that_reuse_their_dicts():
+    from gymnasium.utils.env_checker import check_env
+
+    from seqmarl.envs import make
+
+    pytest.importorskip("mpe2")
+    for env_id in ("mpe2/simple_reference_v3", "mpe2/simple_speaker_listener_v4"):
+        check_env(SequentialEnv(make(env_id)), skip_render_check=True)

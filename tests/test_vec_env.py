@@ -197,8 +197,8 @@ def test_same_as_dummy_vec_env_with_state_dict_observations_and_no_shared_action
 
 
 def test_same_as_dummy_vec_env_on_simple_spread():
-    simple_spread_v3 = pytest.importorskip("mpe2.simple_spread_v3")
-    assert compare_step_by_step(lambda: simple_spread_v3.parallel_env(N=3, max_cycles=5), n_envs=4, n_steps=40) > 0
+    pytest.importorskip("mpe2")
+    assert compare_step_by_step(lambda: make("mpe2/simple_spread_v3", N=3, max_cycles=5), n_envs=4, n_steps=40) > 0
 
 
 def test_envs_with_different_round_lengths_stay_correct():
@@ -343,8 +343,8 @@ def th_equal(p, q):
 
 def test_workers_on_simple_spread_give_the_same_trajectories():
     """Float32 Box observations travel as one array per message (the packed wire format)."""
-    mpe2 = pytest.importorskip("mpe2.simple_spread_v3")
-    env_fn = lambda: mpe2.parallel_env(N=3, max_cycles=5)  # noqa: E731
+    pytest.importorskip("mpe2")
+    env_fn = lambda: make("mpe2/simple_spread_v3", N=3, max_cycles=5)  # noqa: E731
     rng = np.random.default_rng(0)
     single = make_sequential_vec_env(env_fn, n_envs=4, seed=0)
     multi = make_sequential_vec_env(

@@ -44,7 +44,7 @@ matrix-climbing:
 
 # mpe2's cooperative navigation with 3 agents: T-PPO with the attention extractor over the
 # previous agents' actions (benchmarks/distill.py's settings; 900,000 sub-steps, ~4 min here).
-mpe2/simple_spread_v3:
+mpe2/simple_spread_v3: &simple_spread
   n_timesteps: 900000
   env_kwargs: {N: 3}
   n_envs: 8
@@ -54,3 +54,6 @@ mpe2/simple_spread_v3:
   ent_coef: 0.01
   policy_kwargs:
     features_extractor_class: seqmarl.torch_layers.AgentAttentionExtractor
+
+# mpe2 >= 1.2 names it simple_spread_v4 (the same task and arguments)
+mpe2/simple_spread_v4: *simple_spread

@@ -15,10 +15,13 @@ default:
   policy_kwargs: {kl_coef: 1.0e-3, l1_coef: 1.0e-3}
 
 # The settings of benchmarks/distill.py (900,000 sub-steps = 300,000 real steps, ~4 min here).
-mpe2/simple_spread_v3:
+mpe2/simple_spread_v3: &simple_spread
   n_timesteps: 900000
   env_kwargs: {N: 3}
   n_envs: 8
   n_steps: 150
   batch_size: 300
   n_epochs: 5
+
+# mpe2 >= 1.2 names it simple_spread_v4 (the same task and arguments)
+mpe2/simple_spread_v4: *simple_spread

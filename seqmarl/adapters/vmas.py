@@ -26,6 +26,9 @@ from pettingzoo import ParallelEnv
 
 from seqmarl.sequential.backends import EnvBatch, EnvSpec, ResetResult, StepResult
 
+#: real steps per episode unless given: VMAS scenarios run forever without a limit
+DEFAULT_MAX_STEPS = 100
+
 
 def _make_vmas(scenario: Any, num_envs: int, device: str, continuous_actions: bool, max_steps: int | None,
                seed: int | None, scenario_kwargs: dict[str, Any]) -> Any:  # fmt: skip
@@ -65,7 +68,8 @@ class VmasEnvBatch(EnvBatch):
     :param num_envs: number of simulated copies.
     :param device: torch device of the simulator.
     :param continuous_actions: ``Box`` actions (VMAS's default) or ``Discrete``.
-    :param max_steps: time limit in real steps (episodes end *truncated*); ``None``: none.
+    :param max_steps: time limit in real steps (episodes end *truncated*); default 100 (VMAS's
+        scenarios never end by themselves); ``None``: none.
     :param seed: VMAS seed. A seed passed to ``reset`` (``vec_env.seed(s)``) re-seeds the whole
         simulator with the first copy's seed: VMAS has one random state for the batch.
     :param scenario_kwargs: forwarded to the scenario (e.g. ``n_agents=4``).
@@ -77,7 +81,7 @@ class VmasEnvBatch(EnvBatch):
         num_envs: int,
         device: str = "cpu",
         continuous_actions: bool = True,
-        max_steps: int | None = None,
+        max_steps: int | None = DEFAULT_MAX_STEPS,
         seed: int | None = None,
         **scenario_kwargs: Any,
     ) -> None:
@@ -93,6 +97,7 @@ class VmasEnvBatch(EnvBatch):
             None,
         )
         self._no_infos: dict[str, Any] = {}
+        self._noop = {a: np.zeros(space.shape, space.dtype) for a, space in self.spec.action_spaces.items()}
 
     def _rows(self, observations: dict[str, Any]) -> list[dict[str, np.ndarray]]:
         arrays = [observations[a].detach().cpu().numpy() for a in self.agents]
@@ -120,15 +125,14 @@ class VmasEnvBatch(EnvBatch):
     ) -> list[StepResult]:
         import torch
 
-        if len(indices) != self.num_envs:
-            raise ValueError(
-                "VMAS steps all copies at once, but only some finished their round; this happens only "
-                "with an order function that skips agents, which VMAS envs do not support."
-            )
         device = self.env.device
-        actions = {
-            a: torch.as_tensor(np.stack([joint[a] for joint in joint_actions]), device=device) for a in self.agents
-        }
+        if len(indices) == self.num_envs and list(indices) == list(range(self.num_envs)):
+            joints = list(joint_actions)
+        else:  # VMAS steps every copy at once: the others get a no-op (zeros) and their results are dropped
+            joints = [self._noop] * self.num_envs
+            for i, joint in zip(indices, joint_actions, strict=True):
+                joints[int(i)] = joint
+        actions = {a: torch.as_tensor(np.stack([joint[a] for joint in joints]), device=device) for a in self.agents}
         observations, rewards, terminated, truncated, _ = self.env.step(actions)
         rows = self._rows(observations)
         reward_rows = list(zip(*[rewards[a].tolist() for a in self.agents], strict=True))
@@ -172,7 +176,9 @@ class VmasParallelEnv(ParallelEnv):
 
     metadata = {"name": "vmas", "render_modes": []}
 
-    def __init__(self, scenario: Any, max_steps: int | None = None, seed: int | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self, scenario: Any, max_steps: int | None = DEFAULT_MAX_STEPS, seed: int | None = None, **kwargs: Any
+    ) -> None:
         self._batch = VmasEnvBatch(scenario, 1, max_steps=max_steps, seed=seed, **kwargs)
         spec = self._batch.spec
         self.possible_agents = list(spec.possible_agents)

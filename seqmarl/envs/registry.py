@@ -1,24 +1,23 @@
-"""String ids for the environments seqmarl ships, plus any module of the optional ``mpe2`` package.
+"""String ids for the environments seqmarl ships, and the families of :mod:`seqmarl.envs.families`.
 
 .. code-block:: python
 
     from seqmarl.envs import make, registered_ids
     env = make("matrix-multitask")                  # the paper's 10-task matrix game
     env = make("mpe2/simple_spread_v3", N=3)        # any mpe2 module, via its parallel_env()
+    env = make("lbf/Foraging-8x8-2p-3f-v3")         # a family's own task name
 """
 
 from __future__ import annotations
 
 import difflib
-import importlib
-import importlib.util
-import pkgutil
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from .families import FAMILIES, make_family_env
 from .matrix_game import MatrixGame
 from .presets import CLIMBING, HETERO, MULTITASK_MATRICES, RISKY3, TABLE1, TABLE3, TABLE5, penalty
 
@@ -28,7 +27,6 @@ EnvFactory = Callable[..., ParallelEnv]
 """Anything called with the keyword arguments of :func:`make` that returns a ``ParallelEnv``."""
 
 MPE2_PREFIX = "mpe2/"
-_MPE2_HINT = 'mpe2 environments need the optional mpe2 package: pip install mpe2 (or pip install "seqmarl[envs]").'
 _REGISTRY: dict[str, EnvFactory] = {}
 
 
@@ -54,53 +52,33 @@ def registered_ids() -> list[str]:
 
 
 def make(env_id: str, **kwargs: Any) -> ParallelEnv:
-    """Build a registered environment.
+    """Build a registered environment, or one of a family (:mod:`seqmarl.envs.families`).
 
-    :param env_id: a registered id (see :func:`registered_ids`) or ``"mpe2/<module>"``.
+    :param env_id: a registered id (see :func:`registered_ids`) or ``"<family>/<task>"``, e.g.
+        ``"mpe2/simple_spread_v3"``, ``"lbf/Foraging-8x8-2p-3f-v3"``, ``"vmas/balance"``.
     :param kwargs: passed to the factory, e.g. ``episode_length=5`` or ``render_mode="ansi"``.
     :return: a fresh PettingZoo ``ParallelEnv``.
+    :raises ValueError: for an unknown id, suggesting the closest.
+    :raises ImportError: naming the extra to install, for a family whose package is missing.
     """
     if not isinstance(env_id, str):
         raise TypeError(f"env_id must be a string such as 'matrix-multitask', got {env_id!r}.")
     if env_id in _REGISTRY:
         return _REGISTRY[env_id](**kwargs)
-    if env_id.startswith(MPE2_PREFIX):
-        return _make_mpe2(env_id[len(MPE2_PREFIX) :], **kwargs)
+    if env_id.partition("/")[0] in FAMILIES and "/" in env_id:
+        return make_family_env(env_id, **kwargs)
     raise ValueError(_unknown_id_message(env_id, registered_ids()))
 
 
 def _unknown_id_message(env_id: str, known: list[str]) -> str:
     close = difflib.get_close_matches(env_id, known, n=3, cutoff=0.6)
     hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
-    return f"Unknown environment id {env_id!r}.{hint} Registered ids: {', '.join(known)}."
+    families = ", ".join(f"{name}/<task>" for name in FAMILIES)
+    return f"Unknown environment id {env_id!r}.{hint} Registered ids: {', '.join(known)}; families: {families}."
 
 
 def _mpe2_modules() -> list[str]:
-    # find_spec on a top-level name does not import it, so listing ids stays cheap and never
-    # fails when mpe2 is absent or broken.
-    spec = importlib.util.find_spec("mpe2")
-    if spec is None or not spec.submodule_search_locations:
-        return []
-    names = (m.name for m in pkgutil.iter_modules(spec.submodule_search_locations))
-    return sorted(n for n in names if not n.startswith("_") and n != "all_modules")
-
-
-def _make_mpe2(name: str, **kwargs: Any) -> ParallelEnv:
-    try:
-        importlib.import_module("mpe2")
-    except ImportError as exc:
-        raise ImportError(_MPE2_HINT) from exc
-    if not name.isidentifier() or name.startswith("_"):
-        raise ValueError(_unknown_id_message(MPE2_PREFIX + name, registered_ids()))
-    try:
-        module = importlib.import_module(f"mpe2.{name}")
-    except ModuleNotFoundError as exc:
-        if exc.name != f"mpe2.{name}":
-            raise  # the module exists but one of its own imports is missing
-        raise ValueError(_unknown_id_message(MPE2_PREFIX + name, registered_ids())) from exc
-    if not hasattr(module, "parallel_env"):
-        raise ValueError(f"mpe2.{name} has no parallel_env(); use an env module such as simple_spread_v3.")
-    return module.parallel_env(**kwargs)
+    return FAMILIES["mpe2"].tasks()
 
 
 def _matrix_factory(env_id: str, payoffs: Any, **defaults: Any) -> EnvFactory:

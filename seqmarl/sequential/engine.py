@@ -14,6 +14,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
+from gymnasium import spaces
 from gymnasium.utils import seeding
 
 from seqmarl.sequential.backends import EnvBatch, JointActions, StepResult
@@ -30,6 +31,12 @@ def ended_by_termination(ended: Sequence[str], terminations: Mapping[str, Any]) 
     bootstraps its value.
     """
     return all(bool(terminations.get(agent, False)) for agent in ended)
+
+
+def copied(infos: Mapping[str, Any]) -> dict[str, Any]:
+    """The env's info dict with a copy of each agent's dict: envs such as mpe2 reuse their per-agent
+    dicts from step to step, and gymnasium's checker (rightly) refuses infos that share objects."""
+    return {agent: dict(info) if type(info) is dict else info for agent, info in infos.items()}
 
 
 def final_observation(
@@ -49,6 +56,21 @@ def final_observation(
         own = np.clip(np.zeros(encoder.own_obs_dim, dtype=np.float32), bounds.low[sl], bounds.high[sl])
     flat_state = encoder.flatten_state(state) if encoder.includes_state else None
     return encoder.encode(own, encoder.agent_index[agent], encoder.empty_slots(), flat_state)
+
+
+def probe_state_space(batch: EnvBatch) -> spaces.Box | None:
+    """The space of an env's ``state()`` when it declares none (e.g. MaMuJoCo): from a first call.
+
+    Resets the first env of the batch; ``None`` when it has no ``state()`` (or it returns ``None``).
+    """
+    try:
+        state = batch.reset([0], [None], [None], True)[0].state
+    except (AttributeError, NotImplementedError):
+        return None
+    if state is None:
+        return None
+    array = np.asarray(state, dtype=np.float32)
+    return spaces.Box(-np.inf, np.inf, array.shape, np.float32)
 
 
 class StepOutcome(NamedTuple):
@@ -110,8 +132,11 @@ class RoundEngine:
     ) -> None:
         spec = batch.spec
         self.batch, self.options, self.spec = batch, options, spec
+        state_space = spec.state_space
+        if options.include_state and state_space is None:
+            state_space = probe_state_space(batch)
         self.encoder = SequentialEncoder.from_spaces(
-            spec.possible_agents, spec.observation_spaces, spec.action_spaces, spec.state_space, options
+            spec.possible_agents, spec.observation_spaces, spec.action_spaces, state_space, options
         )
         self.num_envs = batch.num_envs
         self.contract = EnvContract(spec.possible_agents, spec.observation_spaces, check_env_contract)
@@ -149,7 +174,8 @@ class RoundEngine:
             rows, orders, [r.observations for r in results], [r.infos for r in results], [r.state for r in results]
         )
         return [
-            {"acting_agent": order[0], "pettingzoo_infos": r.infos} for order, r in zip(orders, results, strict=True)
+            {"acting_agent": order[0], "pettingzoo_infos": copied(r.infos)}
+            for order, r in zip(orders, results, strict=True)
         ]
 
     def observe(self) -> Any:
@@ -219,7 +245,7 @@ class RoundEngine:
                 "round_end": True,
                 "joint_action": joint,
                 "agent_rewards": dict(result.rewards),
-                "pettingzoo_infos": result.infos,
+                "pettingzoo_infos": copied(result.infos),
             }
             if self._time_limit_info:
                 info["TimeLimit.truncated"] = False

@@ -31,11 +31,20 @@ def import_object(path: str) -> Any:
         module_name, _, attr = path.rpartition(".")
     if not module_name or not attr:
         raise ValueError(f"{path!r} is not an import path like 'torch.nn.ReLU' or 'package.module:function'.")
-    try:
-        obj: Any = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise ValueError(f"Cannot import module {module_name!r} of {path!r}: {exc}") from exc
     parts = attr.split(".")
+    obj: Any = None
+    while obj is None:
+        try:
+            obj = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            # `package.attr:name` where `attr` is no module (gymnasium_robotics.mamujoco_v1): look it up
+            # as an attribute of the package instead
+            parent, _, last = module_name.rpartition(".")
+            if exc.name != module_name or not parent:
+                raise ValueError(f"Cannot import module {module_name!r} of {path!r}: {exc}") from exc
+            module_name, parts = parent, [last, *parts]
+        except ImportError as exc:
+            raise ValueError(f"Cannot import module {module_name!r} of {path!r}: {exc}") from exc
     for k, part in enumerate(parts):
         if hasattr(obj, part):
             obj = getattr(obj, part)
@@ -47,7 +56,10 @@ def import_object(path: str) -> Any:
         except ImportError:
             obj = None
         if obj is None:
-            raise ValueError(f"Module {module_name!r} has no attribute {'.'.join(parts[: k + 1])!r} (from {path!r}).")
+            raise ValueError(
+                f"Module {module_name!r} has no attribute {'.'.join(parts[: k + 1])!r} (from {path!r}); write "
+                "the path as package.module:attribute, e.g. gymnasium_robotics:mamujoco_v1.parallel_env."
+            )
     return obj
 
 

@@ -11,7 +11,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 
 from seqmarl import checks
-from seqmarl.evaluation import ExactlyScorable, evaluate_joint, exact_score
+from seqmarl.evaluation import MAX_EPISODE_STEPS, ExactlyScorable, evaluate_joint, exact_score
 from seqmarl.files import atomic_path
 from seqmarl.joint import JointPolicy
 from seqmarl.sequential.options import SequentialOptions
@@ -199,6 +199,7 @@ class TeamEvalCallback(BaseCallback):
     :param deterministic: greedy (default) or stochastic joint actions.
     :param log_path: folder of ``evaluations.npz`` (``None``: not written).
     :param best_model_save_path: folder of ``best_model.zip`` (``None``: not saved).
+    :param max_episode_steps: an evaluation episode longer than this is an error (``None``: no guard).
     """
 
     def __init__(
@@ -212,9 +213,11 @@ class TeamEvalCallback(BaseCallback):
         log_path: str | Path | None = None,
         best_model_save_path: str | Path | None = None,
         verbose: int = 0,
+        max_episode_steps: int | None = MAX_EPISODE_STEPS,
     ) -> None:
         super().__init__(verbose)
         checks.count("n_eval_episodes", n_eval_episodes)
+        self.max_episode_steps = max_episode_steps
         self.env_fn = env_fn
         self.eval_freq = eval_freq
         self.n_eval_episodes = n_eval_episodes
@@ -293,6 +296,7 @@ class TeamEvalCallback(BaseCallback):
                 deterministic=self.deterministic,
                 seed=self.seed,
                 return_episode_rewards=True,
+                max_episode_steps=self.max_episode_steps,
             ),
         )
         mean_return = float(np.mean(returns))

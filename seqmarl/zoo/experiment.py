@@ -45,7 +45,15 @@ from seqmarl.sequential.parallel import as_parallel_env
 from seqmarl.sequential.serialization import import_object
 from seqmarl.sequential.vec_env import make_sequential_vec_env
 from seqmarl.zoo.callbacks import PolicyCheckpointCallback, TeamEvalCallback
-from seqmarl.zoo.hyperparams import ExperimentConfig, MissingEntryError, inject_layout, load_config, load_entry
+from seqmarl.zoo.hyperparams import (
+    ExperimentConfig,
+    MissingEntryError,
+    config_file,
+    imported_with_kwargs,
+    inject_layout,
+    load_config,
+    load_entry,
+)
 from seqmarl.zoo.interrupt import Interruption
 
 VecEnvClass = type[DummyVecEnv] | type[SubprocVecEnv] | None
@@ -59,23 +67,38 @@ class UsageError(ValueError):
     """
 
 
-def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None) -> Any:
+def make_env(
+    env_id: str, env_kwargs: dict[str, Any] | None = None, wrappers: list[tuple[Any, dict[str, Any]]] | None = None
+) -> Any:
     """A new PettingZoo parallel env from a registry id or an import path ``package.module:factory``.
 
     :param env_id: an id of :func:`seqmarl.envs.make` or ``package.module:factory``
         (the factory returns a PettingZoo parallel or AEC env).
     :param env_kwargs: keyword arguments of the factory.
-    :raises UsageError: unknown id, unimportable path, or arguments the factory refuses.
+    :param wrappers: ``[(wrapper, kwargs), ...]`` applied to the env in order (a config's ``parallel_wrappers``).
+    :raises UsageError: unknown id, unimportable path or missing package, or arguments the factory refuses.
     """
     env_kwargs = env_kwargs or {}
     try:
         if ":" in env_id:
             factory = import_object(env_id)
-            return as_parallel_env(factory(**env_kwargs))
-        return make(env_id, **env_kwargs)
+            env = as_parallel_env(factory(**env_kwargs))
+        else:
+            env = make(env_id, **env_kwargs)
+        for wrapper, kwargs in wrappers or []:
+            env = as_parallel_env(wrapper(env, **kwargs))
+        return env
     except TypeError as exc:
         raise UsageError(f"Cannot build env {env_id!r} with env_kwargs {env_kwargs}: {exc}") from exc
-    except ValueError as exc:
+    except (ValueError, ImportError) as exc:
+        raise UsageError(str(exc)) from exc
+
+
+def wrappers_of(raw_config: dict[str, Any]) -> list[tuple[Any, dict[str, Any]]]:
+    """The ``parallel_wrappers`` of a saved ``config.yml``, imported."""
+    try:
+        return imported_with_kwargs(list(raw_config.get("parallel_wrappers") or []), "parallel_wrappers")
+    except (ValueError, TypeError) as exc:
         raise UsageError(str(exc)) from exc
 
 
@@ -96,10 +119,12 @@ def resolve_config(
     overrides: dict[str, Any] | None = None,
     env_kwargs: dict[str, Any] | None = None,
     config_dir: str | Path | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> tuple[ExperimentConfig, dict[str, Any]]:
     """The YAML entry of ``env_id`` (else ``default``) with ``overrides``, and the merged env kwargs.
 
     :param config_dir: a folder of ``<algo>.yml`` files or one YAML file (as ``-conf`` takes).
+    :param warn: called with a line when the file has no entry for ``env_id`` and ``default`` is used.
     :return: the config and the env kwargs (the entry's, updated by ``env_kwargs``).
     :raises UsageError: for an unknown algorithm, env, key or value.
     """
@@ -119,6 +144,8 @@ def resolve_config(
         n_agents = len(probe.possible_agents)
         probe.close()
         config = load_config(algo, entry_key, n_agents=n_agents, overrides=overrides, config_dir=config_dir)
+        if entry_key == "default" and warn is not None:  # once the env and the entry are known to be good
+            warn(f"{config_file(algo, config_dir)} has no entry for {env_id!r}: training with its `default` entry.")
     except UsageError:
         raise
     except (ValueError, TypeError) as exc:
@@ -347,7 +374,7 @@ def run_training(
     total = n_timesteps if n_timesteps is not None and n_timesteps > 0 else config.n_timesteps
 
     def env_fn() -> Any:
-        return make_env(env_id, merged_env_kwargs)
+        return make_env(env_id, merged_env_kwargs, config.parallel_wrappers)
 
     train_env = build_vec_env(env_fn, config, seed, vec_env, n_workers, "full" if check_env else "cheap")
     try:

@@ -10,7 +10,11 @@ Keys are SB3 constructor arguments, plus:
 ``order``, ``team_reward``, ``include_state``, ``observation_mode``, ``share_actions``
                        the :class:`~seqmarl.SequentialOptions` (a callable order or team
                        reward by import path, ``package.module:function``);
-``callbacks``          a list of ``{dotted.path.Callback: {kwargs}}`` (or plain dotted paths).
+``callbacks``          a list of ``{dotted.path.Callback: {kwargs}}`` (or plain dotted paths);
+``parallel_wrappers``  a list of PettingZoo / SuperSuit wrappers of the parallel env, in the same
+                       form (e.g. ``supersuit.pad_observations_v0``), applied in order;
+``distill``            keyword arguments of :func:`seqmarl.distill` for ``seqmarl distill``
+                       (e.g. ``{n_samples: 50000, dagger_iterations: 2}``).
 
 Schedules are written ``lin_3e-4`` (linear from 3e-4 to 0). Classes and functions (keys ending
 in ``_class`` or ``_fn``, at the top level, e.g. ``rollout_buffer_class``, or inside
@@ -50,7 +54,10 @@ ALGOS: dict[str, type[BaseAlgorithm]] = {
     "qrdqn": QRDQN,
 }
 
-SEQMARL_KEYS = ("n_timesteps", "n_envs", "env_kwargs", "marl_gamma", "callbacks", *SequentialOptions.keys())
+SEQMARL_KEYS = (
+    "n_timesteps", "n_envs", "env_kwargs", "marl_gamma", "callbacks", "parallel_wrappers", "distill",
+    *SequentialOptions.keys(),
+)  # fmt: skip
 
 
 class MissingEntryError(ValueError):
@@ -92,6 +99,9 @@ class ExperimentConfig:
     :param env_kwargs: keyword arguments of the env factory.
     :param options: the :class:`~seqmarl.SequentialOptions` of the entry.
     :param callbacks: instantiated training callbacks.
+    :param parallel_wrappers: PettingZoo / SuperSuit wrappers applied to the parallel env, in
+        order, each with its keyword arguments.
+    :param distill: keyword arguments of :func:`seqmarl.distill` for ``seqmarl distill``.
     :param raw: the merged YAML entry as written (for logging it next to the run).
     """
 
@@ -104,6 +114,8 @@ class ExperimentConfig:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     options: SequentialOptions = field(default_factory=SequentialOptions)
     callbacks: list[BaseCallback] = field(default_factory=list)
+    parallel_wrappers: list[tuple[Any, dict[str, Any]]] = field(default_factory=list)
+    distill: dict[str, Any] = field(default_factory=dict)
     raw: dict[str, Any] = field(default_factory=dict)
 
 
@@ -130,8 +142,10 @@ def _resolve_policy_kwargs(policy_kwargs: dict[str, Any]) -> dict[str, Any]:
     return resolved
 
 
-def _build_callbacks(specs: list[Any]) -> list[BaseCallback]:
-    callbacks = []
+def imported_with_kwargs(specs: list[Any], what: str) -> list[tuple[Any, dict[str, Any]]]:
+    """``[dotted.path, {dotted.path: {kwargs}}, ...]`` (the zoo's ``callbacks`` / ``parallel_wrappers``
+    form) → ``[(imported object, kwargs), ...]``."""
+    resolved = []
     for spec in specs:
         kwargs: dict[str, Any]
         if isinstance(spec, str):
@@ -140,9 +154,28 @@ def _build_callbacks(specs: list[Any]) -> list[BaseCallback]:
             path, given = next(iter(spec.items()))
             kwargs = dict(given or {})
         else:
-            raise ValueError(f"A callback entry is a dotted path or {{path: {{kwargs}}}}, got {spec!r}.")
-        callbacks.append(import_object(path)(**kwargs))
-    return callbacks
+            raise ValueError(f"A {what} entry is a dotted path or {{path: {{kwargs}}}}, got {spec!r}.")
+        resolved.append((import_object(path), kwargs))
+    return resolved
+
+
+def _build_callbacks(specs: list[Any]) -> list[BaseCallback]:
+    return [callback(**kwargs) for callback, kwargs in imported_with_kwargs(specs, "callback")]
+
+
+def _distill_settings(settings: Any) -> dict[str, Any]:
+    """The ``distill`` mapping: keyword arguments of :func:`seqmarl.distill` for ``seqmarl distill``."""
+    from seqmarl.distill import distill
+
+    if not isinstance(settings, dict):
+        raise ValueError(
+            f"`distill` is a mapping of seqmarl.distill() arguments (e.g. {{n_samples: 20000}}), got {settings!r}."
+        )
+    accepted = set(inspect.signature(distill).parameters) - {"model", "env_fn", "options", "wrapper_kwargs"}
+    unknown = sorted(set(settings) - accepted)
+    if unknown:
+        raise ValueError(f"`distill` does not take {unknown}; seqmarl.distill() takes {sorted(accepted)}.")
+    return dict(settings)
 
 
 def load_entry(algo: str, env_id: str, config_dir: str | Path | None = None) -> dict[str, Any]:
@@ -210,6 +243,8 @@ def load_config(
     env_kwargs = dict(entry.pop("env_kwargs", None) or {})
     options = SequentialOptions.from_dict({key: entry.pop(key) for key in SequentialOptions.keys() if key in entry})
     callbacks = _build_callbacks(list(entry.pop("callbacks", None) or []))
+    parallel_wrappers = imported_with_kwargs(list(entry.pop("parallel_wrappers", None) or []), "parallel_wrappers")
+    distill_settings = _distill_settings(entry.pop("distill", None) or {})
     if "marl_gamma" in entry:
         if "gamma" in entry:
             raise ValueError("Set either `marl_gamma` (multi-agent discount) or `gamma` (per sub-step), not both.")
@@ -235,7 +270,7 @@ def load_config(
     unknown = sorted(set(entry) - accepted)
     if unknown:
         raise ValueError(
-            f"{algo_class.__name__} does not accept {unknown} (entry {env_id!r} of {algo}.yml). "
+            f"{algo_class.__name__} does not accept {unknown} (entry {env_id!r} of {config_file(algo, config_dir)}). "
             f"Remove or rename them; seqmarl's own keys are {list(SEQMARL_KEYS)}."
         )
     return ExperimentConfig(
@@ -248,6 +283,8 @@ def load_config(
         env_kwargs=env_kwargs,
         options=options,
         callbacks=callbacks,
+        parallel_wrappers=parallel_wrappers,
+        distill=distill_settings,
         raw=raw,
     )
 

@@ -1,0 +1,211 @@
+"""Env ids of the multi-agent families MARL papers report on: ``<family>/<the family's own task name>``.
+
+========================= =================================== ========================
+id                        builds                              install
+========================= =================================== ========================
+``mpe2/<module>``         ``mpe2.<module>.parallel_env()``    ``seqmarl[mpe2]``
+``lbf/<gymnasium id>``    level-based foraging (lbforaging)   ``seqmarl[lbf]``
+``rware/<gymnasium id>``  the robotic warehouse (rware)       ``seqmarl[rware]``
+``vmas/<scenario>``       one VMAS copy (100 real steps)      ``seqmarl[vmas]``
+``mamujoco/<robot>-<cfg>`` MaMuJoCo (gymnasium-robotics)      ``seqmarl[mamujoco]``
+``butterfly/<module>``    ``pettingzoo.butterfly.<module>``   ``seqmarl[butterfly]``
+``magent2/<module>``      ``magent2.environments.<module>``   ``seqmarl[magent2]``
+``smax/<map>``            JaxMARL's SMAX (the SMAC stand-in)  ``seqmarl[jaxmarl]``
+========================= =================================== ========================
+
+e.g. ``make("lbf/Foraging-8x8-2p-3f-v3")``, ``make("mamujoco/HalfCheetah-6x1")``. The builders
+are imported when an id is made, never before: this package needs none of the families, and
+knows nothing of seqmarl's core (the adapters it names build plain PettingZoo envs).
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+import importlib.util
+import pkgutil
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from pettingzoo import ParallelEnv
+
+
+@dataclass(frozen=True)
+class Family:
+    """How to build the envs ``<prefix>/<task>`` of one family.
+
+    :param build: ``build(task, **kwargs) -> ParallelEnv``.
+    :param package: the importable package the family needs.
+    :param extra: the ``pip install "seqmarl[<extra>]"`` that installs it.
+    :param tasks: ``tasks() -> known task names``, for suggestions (may be empty).
+    """
+
+    build: Callable[..., ParallelEnv]
+    package: str
+    extra: str
+    tasks: Callable[[], list[str]]
+
+
+class UnknownTaskError(ValueError):
+    """A family id whose task the family does not have (the message suggests the closest)."""
+
+
+def _need(family: Family) -> None:
+    try:
+        importlib.import_module(family.package)
+    except ImportError as exc:
+        raise ImportError(
+            f'This id needs the {family.package} package: pip install "seqmarl[{family.extra}]" ({exc}).'
+        ) from exc
+
+
+def _submodules(package: str) -> list[str]:
+    # find_spec does not import the package: listing stays cheap and never fails when it is absent.
+    try:
+        spec = importlib.util.find_spec(package)
+    except (ImportError, ValueError):
+        return []
+    if spec is None or not spec.submodule_search_locations:
+        return []
+    names = (m.name for m in pkgutil.iter_modules(spec.submodule_search_locations))
+    return sorted(n for n in names if not n.startswith("_") and n not in ("all_modules", "utils"))
+
+
+def _module_env(package: str, prefix: str) -> Callable[..., ParallelEnv]:
+    """``build(name)``: ``<package>.<name>.parallel_env(**kwargs)``, with versions matched loosely."""
+
+    def build(name: str, **kwargs: Any) -> ParallelEnv:
+        if not name.isidentifier() or name.startswith("_"):
+            raise UnknownTaskError(name)
+        try:
+            module = importlib.import_module(f"{package}.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"{package}.{name}":
+                raise  # the module exists but one of its own imports is missing
+            other = _other_version(package, name)
+            if other is None:
+                raise UnknownTaskError(name) from exc
+            warnings.warn(
+                f"{package} has {other}, not {name} (renamed in a newer {package}): building {prefix}/{other}.",
+                stacklevel=3,
+            )
+            module = importlib.import_module(f"{package}.{other}")
+        if not hasattr(module, "parallel_env"):
+            raise ValueError(f"{package}.{name} has no parallel_env(); use an env module such as simple_spread_v3.")
+        return module.parallel_env(**kwargs)
+
+    return build
+
+
+def _other_version(package: str, name: str) -> str | None:
+    """``simple_spread_v4`` for ``simple_spread_v3`` when only the other version is installed."""
+    base, sep, version = name.rpartition("_v")
+    if not sep or not version.isdigit():
+        return None
+    candidates = [m for m in _submodules(package) if m.rpartition("_v")[0] == base]
+    return max(candidates, default=None)
+
+
+def _gymnasium_ids(package: str, prefix: str) -> Callable[[], list[str]]:
+    def tasks() -> list[str]:
+        try:
+            importlib.import_module(package)
+            import gymnasium
+
+            return sorted(k for k in gymnasium.registry if k.startswith(prefix))
+        except ImportError:
+            return []
+
+    return tasks
+
+
+def _gymnasium_multi_agent(task: str, **kwargs: Any) -> ParallelEnv:
+    import gymnasium
+
+    from seqmarl.adapters.gymnasium_ma import GymnasiumMultiAgentEnv
+
+    try:
+        return GymnasiumMultiAgentEnv(task, **kwargs)
+    except gymnasium.error.Error as exc:  # not registered
+        raise UnknownTaskError(task) from exc
+
+
+def _vmas(scenario: str, **kwargs: Any) -> ParallelEnv:
+    from seqmarl.adapters.vmas import VmasParallelEnv
+
+    if scenario not in _vmas_scenarios():
+        raise UnknownTaskError(scenario)
+    return VmasParallelEnv(scenario, **kwargs)
+
+
+def _vmas_scenarios() -> list[str]:
+    return _submodules("vmas.scenarios")
+
+
+def _mamujoco(task: str, **kwargs: Any) -> ParallelEnv:
+    robot, sep, agent_conf = task.rpartition("-")
+    if not sep:
+        raise UnknownTaskError(task)
+    from gymnasium_robotics import mamujoco_v1
+
+    return mamujoco_v1.parallel_env(robot, agent_conf, **kwargs)
+
+
+def _mamujoco_tasks() -> list[str]:
+    return ["Ant-2x4", "Ant-4x2", "HalfCheetah-2x3", "HalfCheetah-6x1", "Hopper-3x1", "Humanoid-9|8",
+            "Swimmer-2x1", "Walker2d-2x3", "ManySegmentSwimmer-10x2"]  # fmt: skip
+
+
+def _smax(map_name: str, **kwargs: Any) -> ParallelEnv:
+    from seqmarl.adapters.jaxmarl import SmaxParallelEnv
+
+    return SmaxParallelEnv(map_name, **kwargs)
+
+
+def _smax_maps() -> list[str]:
+    return ["2s3z", "3m", "3s5z", "5m_vs_6m", "8m", "10m_vs_11m", "25m", "27m_vs_30m", "3s_vs_5z", "6h_vs_8z"]
+
+
+FAMILIES: dict[str, Family] = {
+    "mpe2": Family(_module_env("mpe2", "mpe2"), "mpe2", "mpe2", lambda: _submodules("mpe2")),
+    "lbf": Family(_gymnasium_multi_agent, "lbforaging", "lbf", _gymnasium_ids("lbforaging", "Foraging")),
+    "rware": Family(_gymnasium_multi_agent, "rware", "rware", _gymnasium_ids("rware", "rware")),
+    "vmas": Family(_vmas, "vmas", "vmas", _vmas_scenarios),
+    "mamujoco": Family(_mamujoco, "gymnasium_robotics", "mamujoco", _mamujoco_tasks),
+    "butterfly": Family(
+        _module_env("pettingzoo.butterfly", "butterfly"),
+        "pygame",
+        "butterfly",
+        lambda: _submodules("pettingzoo.butterfly"),
+    ),
+    "magent2": Family(
+        _module_env("magent2.environments", "magent2"),
+        "magent2",
+        "magent2",
+        lambda: _submodules("magent2.environments"),
+    ),
+    "smax": Family(_smax, "jaxmarl", "jaxmarl", _smax_maps),
+}
+
+
+def make_family_env(env_id: str, **kwargs: Any) -> ParallelEnv:
+    """Build ``<family>/<task>``.
+
+    :raises ImportError: naming the extra, when the family's package is missing.
+    :raises ValueError: for a task the family does not have, suggesting the closest.
+    """
+    prefix, _, task = env_id.partition("/")
+    family = FAMILIES[prefix]
+    _need(family)
+    try:
+        return family.build(task, **kwargs)
+    except ImportError as exc:  # a module the family's env needs (pymunk for butterfly, mujoco...)
+        raise ImportError(f'{env_id!r} needs {exc.name or exc}: pip install "seqmarl[{family.extra}]".') from exc
+    except UnknownTaskError:
+        known = family.tasks()
+        close = difflib.get_close_matches(task, known, n=3, cutoff=0.5)
+        hint = f" Did you mean {' or '.join(repr(f'{prefix}/{c}') for c in close)}?" if close else ""
+        listed = f" Its tasks include {', '.join(known[:12])}{', ...' if len(known) > 12 else ''}." if known else ""
+        raise ValueError(f"Unknown {prefix} task {task!r} in {env_id!r}.{hint}{listed}") from None
