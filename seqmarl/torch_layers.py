@@ -13,9 +13,10 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, NatureCNN
 from torch import nn
 
 from seqmarl.sequential.encoding import SequentialEncoder
@@ -113,6 +114,8 @@ class AgentAttentionExtractor(BaseFeaturesExtractor):
     :param features_dim: output size, own features plus ``n_heads * latent_dim`` attention features.
     :param own_hidden: hidden sizes of the own-observation branch.
     :param id_dim: size of the fixed agent-index code (even).
+    :param cnn_features: with image observations (dict mode), the output size of the NatureCNN
+        that reads them before the own-observation branch.
     """
 
     agent_codes: th.Tensor
@@ -127,6 +130,7 @@ class AgentAttentionExtractor(BaseFeaturesExtractor):
         own_hidden: tuple[int, ...] | list[int] = (64,),
         id_dim: int = 8,
         encoder: SequentialEncoder | None = None,
+        cnn_features: int = 256,
     ) -> None:
         layout = _layout_argument(type(self), layout, encoder)
         if not layout.share_actions:
@@ -151,7 +155,14 @@ class AgentAttentionExtractor(BaseFeaturesExtractor):
         self.register_buffer("agent_codes", agent_position_code(th.arange(layout.n_agents), id_dim), persistent=False)
 
         layers: list[nn.Module] = []
-        in_dim = layout.own_obs_dim + id_dim + layout.state_dim
+        # an image observation (dict mode) goes through SB3's NatureCNN first: attention over a CNN
+        self.cnn: NatureCNN | None = None
+        own_features = layout.own_obs_dim
+        if layout.image_shape is not None:
+            image_space = spaces.Box(0, 255, layout.image_shape, dtype=np.uint8)
+            self.cnn = NatureCNN(image_space, features_dim=cnn_features)
+            own_features = cnn_features
+        in_dim = own_features + id_dim + layout.state_dim
         for size in own_hidden:
             layers += [nn.Linear(in_dim, size), nn.ReLU()]
             in_dim = size
@@ -187,7 +198,8 @@ class AgentAttentionExtractor(BaseFeaturesExtractor):
         agent_id = parts["agent_id"].float()
         acting = agent_id.argmax(dim=-1)
         acting_code = self.agent_codes[acting]
-        own_inputs = [parts["observation"].float(), acting_code]
+        image = parts["observation"].float()  # SB3 has divided an image by 255 already
+        own_inputs = [image if self.cnn is None else self.cnn(image), acting_code]
         if "state" in parts:
             own_inputs.append(parts["state"].float())
         own = self.own_net(th.cat(own_inputs, dim=-1))
@@ -249,6 +261,11 @@ class ActionConditionedExtractor(BaseFeaturesExtractor):
     ) -> None:
         layout = _layout_argument(type(self), layout, encoder)
         _check_space(observation_space, layout)
+        if layout.image_shape is not None:
+            raise ValueError(
+                "ActionConditionedExtractor multiplies every observation entry by every previous action: with "
+                "image observations use AgentAttentionExtractor (a CNN, then attention) or MultiInputPolicy."
+            )
         n = layout.n_agents
         context = 1 + n + (n * layout.slot_dim if layout.share_actions else 0)
         super().__init__(observation_space, features_dim=layout.obs_dim + layout.own_obs_dim * context)

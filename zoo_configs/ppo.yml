@@ -57,3 +57,21 @@ mpe2/simple_spread_v3: &simple_spread
 
 # mpe2 >= 1.2 names it simple_spread_v4 (the same task and arguments)
 mpe2/simple_spread_v4: *simple_spread
+
+# Image observations (20 pistons, 457 x 120 RGB each): kept images in dict mode, SB3's NatureCNN on
+# SuperSuit's 84 x 84 resize, rl-zoo's Atari PPO settings (benchmarks/image_envs.py: ~170 sub-steps/s
+# here, ~0.5 GiB).
+butterfly/pistonball_v6:
+  env_kwargs: {n_pistons: 20}
+  observation_mode: dict
+  policy: MultiInputPolicy
+  parallel_wrappers:
+    - supersuit.resize_v1: {x_size: 84, y_size: 84}
+  n_timesteps: 200000
+  n_envs: 4
+  n_steps: 128
+  batch_size: 256
+  n_epochs: 4
+  learning_rate: lin_2.5e-4
+  clip_range: 0.1
+  ent_coef: 0.01

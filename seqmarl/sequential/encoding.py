@@ -20,6 +20,7 @@ Flat layout of one observation (``float32``), in this order:
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -34,6 +35,15 @@ from seqmarl.sequential.serialization import space_from_dict, space_to_dict
 
 #: Observation spaces with a fixed-size flat encoding (also inside Dict/Tuple).
 _FLATTENABLE_OBSERVATIONS = (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
+
+
+#: own observations larger than this (numbers) are large enough to deserve dict mode
+_LARGE_OBSERVATION = 10_000
+
+
+def _is_image(space: spaces.Space) -> bool:
+    """An image, as SB3 sees one: a 3-D ``uint8`` Box (channels first or last)."""
+    return isinstance(space, spaces.Box) and len(space.shape) == 3 and space.dtype == np.uint8
 
 
 def _is_masked_observation_space(space: spaces.Space) -> bool:
@@ -122,7 +132,7 @@ class SequentialEncoder:
             state_low, state_high = _bounds(state_space)
 
         sizes = {
-            "observation": self.own_obs_dim,
+            "observation": 0 if self.image_shape is not None else self.own_obs_dim,
             "agent_id": self.n_agents,
             "slots": self.n_agents * self.slot_dim if share_actions else 0,
             "state": state_low.size,
@@ -134,7 +144,7 @@ class SequentialEncoder:
                 parts[name] = (start, start + size)
                 start += size
         self.observation_layout = ObservationLayout(self.n_agents, self.own_obs_dim, self.slot_dim, parts,
-                                                    observation_mode)  # fmt: skip
+                                                    observation_mode, self.image_shape)  # fmt: skip
         #: ``{part name: slice}`` of the flat observation
         self.layout: dict[str, slice] = self.observation_layout.slices
         self.obs_dim = start
@@ -143,6 +153,8 @@ class SequentialEncoder:
 
         # the bounds of each part, in the layout's order: [own, agent id, slots, state]
         slot_bounds = (np.concatenate([[0.0], self.actions.encoding_low]), np.ones(self.slot_dim))
+        if self.image_shape is not None:  # the image is not in the flat vector
+            self._own_low, self._own_high = np.zeros(0), np.zeros(0)
         low, high = (
             np.concatenate(
                 [own, np.full(self.n_agents, flag), np.tile(slot, self.n_agents * share_actions), state]
@@ -152,13 +164,14 @@ class SequentialEncoder:
             )
         )
         self.flat_observation_space = spaces.Box(low, high, dtype=np.float32)
-        self.observation_space: spaces.Space = (
-            self.flat_observation_space
-            if observation_mode == "flat"
-            else spaces.Dict(
-                {name: spaces.Box(low[sl], high[sl], dtype=np.float32) for name, sl in self.layout.items()}
-            )
-        )
+        self.observation_space: spaces.Space = self.flat_observation_space
+        if observation_mode == "dict":
+            parts_spaces: dict[str, spaces.Space] = {
+                name: spaces.Box(low[sl], high[sl], dtype=np.float32) for name, sl in self.layout.items()
+            }
+            if self.image_shape is not None:  # kept an image, so that SB3's CombinedExtractor gives it a CNN
+                parts_spaces["observation"] = spaces.Box(0, 255, self.image_shape, dtype=np.uint8)
+            self.observation_space = spaces.Dict(parts_spaces)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -231,6 +244,7 @@ class SequentialEncoder:
             highs.append(high)
         self.own_obs_dims = {a: low.size for a, low in zip(self.agents, lows, strict=True)}
         self.own_obs_dim = max(self.own_obs_dims.values())
+        self._init_images()
         #: agents whose observation is a float32 Box (no mask inside): for them
         #: :meth:`own_observation` is a float32 copy into the first ``dim`` entries, which batched
         #: callers may do straight into their arrays.
@@ -251,6 +265,29 @@ class SequentialEncoder:
             high_pad[high.size :] = np.maximum(high_pad[high.size :], 0.0)
         self._own_low, self._own_high = low_pad, high_pad
 
+    def _init_images(self) -> None:
+        """Image observations: kept images (channels first, uint8) in dict mode; a warning in flat mode."""
+        shapes = {tuple(s.shape or ()) for s in self._own_spaces.values() if _is_image(s)}
+        every = all(_is_image(s) for s in self._own_spaces.values())
+        #: ``(channels, height, width)`` of the agents' image observations in dict mode, else ``None``
+        self.image_shape: tuple[int, int, int] | None = None
+        #: the dtype of own observations: ``uint8`` for images kept as images, else ``float32``
+        self.own_dtype: type = np.float32
+        self._channels_last = False
+        if self.observation_mode == "dict" and every and len(shapes) == 1:
+            shape = shapes.pop()
+            self._channels_last = int(np.argmin(shape)) == 2  # (H, W, C), the usual layout of envs
+            height_width_channels = (shape[2], shape[0], shape[1]) if self._channels_last else shape
+            self.image_shape = height_width_channels  # type: ignore[assignment]
+            self.own_dtype = np.uint8
+        elif self.observation_mode == "flat" and (shapes or self.own_obs_dim > _LARGE_OBSERVATION):
+            warnings.warn(
+                f"The agents' observations are {'images' if shapes else f'{self.own_obs_dim} numbers'}: flat mode "
+                'feeds them to an MLP, one float32 per pixel. Use observation_mode="dict" with '
+                '"MultiInputPolicy" (a CNN on image observations, uint8 in the rollout).',
+                stacklevel=3,
+            )
+
     # ------------------------------------------------------------------ observations
     def empty_slots(self) -> np.ndarray:
         """Slots of a round in which nobody has acted yet: shape ``(n_agents, slot_dim)``."""
@@ -267,6 +304,9 @@ class SequentialEncoder:
         if self._obs_has_mask[agent]:
             mask = np.asarray(observation["action_mask"], dtype=bool)
             observation = observation["observation"]
+        if self.image_shape is not None:  # channels first, uint8, flattened (the round engine keeps rows)
+            image = np.asarray(observation, dtype=np.uint8)
+            return (image.transpose(2, 0, 1) if self._channels_last else image).ravel(), mask
         flat = spaces.flatten(self._own_spaces[agent], observation)
         padded = np.zeros(self.own_obs_dim, dtype=np.float32)
         padded[: self.own_obs_dims[agent]] = np.asarray(flat, dtype=np.float32).ravel()
@@ -312,12 +352,15 @@ class SequentialEncoder:
         :param slots: previous-action slots, shape ``(*batch, n_agents, slot_dim)``
             (ignored with ``share_actions=False``).
         :param state: flattened global states, shape ``(*batch, state_dim)``, when included.
-        :return: flat ``float32`` array of shape ``(*batch, obs_dim)``, or the dict of its parts.
+        :return: flat ``float32`` array of shape ``(*batch, obs_dim)``, or the dict of its parts (with
+            the image observation kept an image, ``uint8`` of :attr:`image_shape`).
         """
-        own_obs = np.asarray(own_obs, dtype=np.float32)
+        image = self.image_shape is not None
+        own_obs = np.asarray(own_obs, dtype=self.own_dtype)
         batch = own_obs.shape[:-1]
         out = np.zeros((*batch, self.obs_dim), dtype=np.float32)
-        out[..., self.layout["observation"]] = own_obs
+        if not image:  # an image is a part of its own, outside the flat vector
+            out[..., self.layout["observation"]] = own_obs
         acting = np.asarray(acting, dtype=np.int64)
         first_id = self.layout["agent_id"].start
         if out.ndim == 2:  # the common case, a batch of rows: one fancy write
@@ -334,7 +377,10 @@ class SequentialEncoder:
             out[..., self.layout["state"]] = state
         if self.observation_mode == "flat":
             return out
-        return {name: out[..., sl] for name, sl in self.layout.items()}
+        parts = {name: out[..., sl] for name, sl in self.layout.items()}
+        if image:
+            parts["observation"] = own_obs.reshape(*batch, *self.image_shape)  # type: ignore[misc]
+        return parts
 
     def split(self, observation: Any) -> dict[str, Any]:
         """Named views of observations (numpy arrays or torch tensors): :meth:`ObservationLayout.split`."""

@@ -51,6 +51,8 @@ def final_observation(
     """
     if agent in observations:
         own, _ = encoder.own_observation(agent, observations[agent])
+    elif encoder.image_shape is not None:
+        own = np.zeros(encoder.own_obs_dim, dtype=encoder.own_dtype)  # a black image
     else:
         bounds, sl = encoder.flat_observation_space, encoder.layout["observation"]
         own = np.clip(np.zeros(encoder.own_obs_dim, dtype=np.float32), bounds.low[sl], bounds.high[sl])

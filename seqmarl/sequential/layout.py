@@ -24,6 +24,8 @@ class ObservationLayout:
     :param slot_dim: size of an agent's slot (``acted`` flag + action code).
     :param parts: ``{name: (start, stop)}`` of the flat observation, in order.
     :param observation_mode: ``"flat"`` or ``"dict"`` (the observation is a dict of the parts).
+    :param image_shape: ``(channels, height, width)`` when the ``"observation"`` part is an image
+        (``uint8``, dict mode), else ``None``.
     """
 
     def __init__(
@@ -33,8 +35,10 @@ class ObservationLayout:
         slot_dim: int,
         parts: Mapping[str, Sequence[int]],
         observation_mode: ObservationMode = "flat",
+        image_shape: Sequence[int] | None = None,
     ) -> None:
         self.n_agents, self.own_obs_dim, self.slot_dim = int(n_agents), int(own_obs_dim), int(slot_dim)
+        self.image_shape: tuple[int, ...] | None = None if image_shape is None else tuple(int(n) for n in image_shape)
         self.parts: dict[str, tuple[int, int]] = {name: (int(a), int(b)) for name, (a, b) in parts.items()}
         self.observation_mode: ObservationMode = observation_mode
         #: ``{name: slice}`` of the flat observation
@@ -74,11 +78,19 @@ class ObservationLayout:
             "slot_dim": self.slot_dim,
             "parts": {name: list(bounds) for name, bounds in self.parts.items()},
             "observation_mode": self.observation_mode,
+            "image_shape": None if self.image_shape is None else list(self.image_shape),
         }
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> ObservationLayout:
-        return cls(data["n_agents"], data["own_obs_dim"], data["slot_dim"], data["parts"], data["observation_mode"])
+        return cls(
+            data["n_agents"],
+            data["own_obs_dim"],
+            data["slot_dim"],
+            data["parts"],
+            data["observation_mode"],
+            data.get("image_shape"),
+        )
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, ObservationLayout) and self.to_dict() == other.to_dict()

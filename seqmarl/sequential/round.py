@@ -78,7 +78,7 @@ class RoundBatch:
         #: the acting agent (index) of each round (of a complete round: any agent, nobody acts)
         self.current = np.zeros(self.n, dtype=np.int64)
         # Per agent of each round. Rows of agents that are not in a round hold stale values nobody reads.
-        self.own = np.zeros((self.n, enc.n_agents, enc.own_obs_dim), dtype=np.float32)
+        self.own: np.ndarray = np.zeros((self.n, enc.n_agents, enc.own_obs_dim), dtype=enc.own_dtype)
         self.slots = np.zeros((self.n, enc.n_agents, enc.slot_dim), dtype=np.float32)
         self.masks = np.zeros((self.n, *rules.default_masks.shape), dtype=bool)
         self.executed: np.ndarray = np.zeros((self.n, enc.n_agents, rules.n_components), dtype=rules.executed_dtype)
