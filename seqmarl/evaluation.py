@@ -16,6 +16,7 @@ from seqmarl.sequential.env import SequentialEnv
 from seqmarl.sequential.options import SequentialOptions
 from seqmarl.sequential.parallel import as_parallel_env
 from seqmarl.sequential.round import live_agents
+from seqmarl.sequential.teams import learner_agents, other_actions
 from seqmarl.sequential.vec_env import SequentialVecEnv
 
 #: ``act(observations) -> {agent: action}``: a deterministic joint policy, as an exact scorer takes it
@@ -39,10 +40,27 @@ class ExactlyScorable(Protocol):
 
 
 def exact_score(policy: JointPolicy, env: Any) -> float | None:
-    """The exact score of ``policy``'s greedy joint actions, if ``env`` can score it (else ``None``)."""
+    """The exact score of ``policy``'s greedy joint actions, if ``env`` can score it (else ``None``).
+
+    With teams the other agents' actions come from the ``others`` callable, so the score stays
+    exact; with ``others="random"`` no deterministic joint policy exists and the score is ``None``.
+    """
     if not isinstance(env, ExactlyScorable):
         return None
-    return float(env.exact_score(lambda observations: policy.predict(observations, deterministic=True)))
+    options = policy.options
+    if options.learners is None:
+        return float(env.exact_score(lambda observations: policy.predict(observations, deterministic=True)))
+    others = options.others
+    if isinstance(others, str):  # "random": a sample, not an exact score
+        return None
+    learners = set(options.learners)
+
+    def joint(observations: dict[str, Any]) -> dict[str, Any]:
+        acting = policy.predict(observations, deterministic=True)
+        rest = {a: o for a, o in observations.items() if a not in learners}
+        return {**acting, **(others(rest, {a: {} for a in rest}) if rest else {})}
+
+    return float(env.exact_score(joint))
 
 
 #: the default guard of the evaluation loop: an episode still running after this many real
@@ -77,15 +95,19 @@ def play_episodes(
     """
     returns: list[float] = []
     lengths: list[int] = []
+    rng = np.random.default_rng(seed)  # the other team's random actions (options.learners)
+    learners = set(possible_agents)
     for episode in range(n_episodes):
         observations, infos = par_env.reset(seed=None if seed is None else seed + episode)
         live = live_agents(possible_agents, par_env.agents)
         total, length = 0.0, 0
         while live:
             actions = act(observations, infos, live)
+            actions.update(other_actions(options, par_env.action_space, par_env.agents, observations, infos, rng))
             observations, rewards, terminations, truncations, infos = par_env.step(actions)
             length += 1
-            total += options.checked_team_reward(rewards, length)
+            team = {a: r for a, r in rewards.items() if a in learners} if options.learners is not None else rewards
+            total += options.checked_team_reward(team, length)
             live = live_agents(possible_agents, par_env.agents, terminations, truncations)
             if max_episode_steps is not None and live and length >= max_episode_steps:
                 raise EpisodeLimitError(
@@ -153,7 +175,7 @@ def _episodes(
     env: Any, policy: JointPolicy, n: int, deterministic: bool, seed: int | None, max_episode_steps: int | None
 ) -> tuple[list[float], list[int]]:
     par_env = env.parallel_env if isinstance(env, SequentialEnv) else as_parallel_env(env)
-    if tuple(par_env.possible_agents) != policy.possible_agents:
+    if tuple(learner_agents(par_env.possible_agents, policy.options)) != policy.possible_agents:
         raise ValueError(
             f"The env's agents {list(par_env.possible_agents)} differ from the policy's "
             f"{list(policy.possible_agents)}: evaluate in the env the model was trained on."
@@ -175,7 +197,7 @@ def _batch_episodes(
     ``k % num_envs``-th copy's of wave ``k // num_envs``, reset with ``seed + k``.
     """
     agents, options, with_state = policy.possible_agents, policy.options, policy.encoder.includes_state
-    if tuple(batch.spec.possible_agents) != agents:
+    if tuple(learner_agents(batch.spec.possible_agents, options)) != agents:
         raise ValueError(f"The vec env's agents {batch.spec.possible_agents} differ from the policy's {list(agents)}.")
     copies = list(range(batch.num_envs))
     returns: list[float] = []

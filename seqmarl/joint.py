@@ -28,6 +28,7 @@ from seqmarl.sequential.options import SequentialOptions, TeamRewardFn
 from seqmarl.sequential.parallel import as_parallel_env
 from seqmarl.sequential.round import RoundBatch, live_agents
 from seqmarl.sequential.serialization import import_object, import_path
+from seqmarl.sequential.teams import learner_agents
 from seqmarl.sequential.vec_env import sequential_parts
 
 #: the zip entry that makes an SB3 model file a saved JointPolicy
@@ -236,8 +237,9 @@ class JointPolicy:
     ) -> np.ndarray:
         """Exact joint action distribution of one real step, by enumerating the rounds.
 
-        Defined for Discrete agents that are all live. Axis ``i`` is ``possible_agents[i]``'s own
-        action; common actions outside an agent's range count for the action they execute.
+        Defined for Discrete agents that are all live. Axis ``i`` is the ``i``-th agent of the
+        rounds' own action (``possible_agents[i]``; with teams, the ``i``-th learner); common
+        actions outside an agent's range count for the action they execute.
         With ``order="random"`` the result averages over all acting orders (uniform).
 
         :return: array of shape ``(k_1, ..., k_n)`` summing to 1.
@@ -387,6 +389,5 @@ def check_env_matches(env: Any, encoder: SequentialEncoder, options: SequentialO
         encoder.check_spaces(other.agents, spaces_of[0].__getitem__, spaces_of[1].__getitem__)
         return
     par_env = as_parallel_env(env)
-    encoder.check_spaces(
-        par_env.possible_agents, par_env.observation_space, par_env.action_space, getattr(par_env, "state_space", None)
-    )
+    agents = learner_agents(par_env.possible_agents, options)  # a team: the policy's agents are the learners
+    encoder.check_spaces(agents, par_env.observation_space, par_env.action_space, getattr(par_env, "state_space", None))

@@ -203,3 +203,20 @@ def test_the_console_script_sees_modules_in_the_current_folder(tmp_path):
     registered = subprocess.run([script, "train", "--env", "my-game", "--gym-packages", "registers", *common],
                                 cwd=tmp_path, capture_output=True, text=True, timeout=300)  # fmt: skip
     assert registered.returncode == 0, registered.stderr
+
+
+def test_a_team_trains_against_a_scripted_partner_from_the_yaml(tmp_path):
+    partner = "def plays_zero(observations, infos):\n    return {a: 0 for a in observations}\n"
+    (tmp_path / "partner.py").write_text(partner)
+    entry = {"n_timesteps": 256, "n_steps": 64, "batch_size": 64}
+    entry.update(learners=["player_0"], others="partner:plays_zero")
+    (tmp_path / "ppo.yml").write_text(yaml.safe_dump({"matrix-climbing": entry}))
+    trained = run_cli("train", "--env", "matrix-climbing", "-conf", "ppo.yml", "--eval-freq", "128", cwd=tmp_path)
+    assert trained.returncode == 0, trained.stderr
+    summary = last_json(trained.stdout)
+    assert summary["real_steps"] == 256  # one learner: a round is one sub-step
+    assert summary["matrix_score"] in (11.0, -30.0, 0.0)  # the payoffs of player_1's action 0
+    enjoyed = run_cli("enjoy", "--env", "matrix-climbing", cwd=tmp_path)
+    assert enjoyed.returncode == 0 and last_json(enjoyed.stdout)["matrix_score"] == summary["matrix_score"]
+    drawn = run_cli("plot", "--algo", "ppo", "--env", "matrix-climbing", "--matrix", cwd=tmp_path)
+    assert drawn.returncode == 0, drawn.stderr

@@ -7,18 +7,22 @@ import pytest
 import yaml
 
 from seqmarl import SequentialEnv, SequentialOptions
-from tests.toy_envs import ToyEnv, max_reward, reverse_order
+from tests.toy_envs import ToyEnv, first_actions, max_reward, reverse_order
 
 
 def test_defaults_and_keys():
     options = SequentialOptions()
-    assert SequentialOptions.keys() == ("order", "team_reward", "include_state", "observation_mode", "share_actions")
+    assert SequentialOptions.keys() == (
+        "order", "team_reward", "include_state", "observation_mode", "share_actions", "learners", "others"
+    )  # fmt: skip
     assert options.to_dict() == {
         "order": "fixed",
         "team_reward": "mean",
         "include_state": False,
         "observation_mode": "flat",
         "share_actions": True,
+        "learners": None,
+        "others": "random",
     }
 
 
@@ -28,6 +32,7 @@ def test_defaults_and_keys():
         SequentialOptions(),
         SequentialOptions(order="random", team_reward="sum", include_state=True, observation_mode="dict"),
         SequentialOptions(order=reverse_order, team_reward=max_reward, share_actions=False),
+        SequentialOptions(learners=("a0", "a2"), others=first_actions),
     ],
 )
 def test_round_trip_through_yaml_and_json(options):

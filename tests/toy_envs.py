@@ -207,3 +207,8 @@ def reverse_order(live: list[str], rng: np.random.Generator) -> list[str]:
 def max_reward(rewards: dict[str, float]) -> float:
     """A team reward by import path (``tests.toy_envs:max_reward``)."""
     return max(rewards.values())
+
+
+def first_actions(observations: dict[str, Any], infos: dict[str, Any]) -> dict[str, Any]:
+    """A scripted team by import path (``tests.toy_envs:first_actions``): every agent plays action 0."""
+    return dict.fromkeys(observations, 0)

@@ -198,7 +198,7 @@ def _environments(
         joint = JointPolicy(model, first, options)
     envs = [env.parallel_env if isinstance(env, SequentialEnv) else as_parallel_env(env) for env in built]
     for env in envs[1:]:
-        if tuple(env.possible_agents) != joint.possible_agents:
+        if tuple(env.possible_agents) != tuple(envs[0].possible_agents):
             raise ValueError("env_fn built envs with different agents; every copy must be the same env.")
     return joint, envs
 
@@ -304,7 +304,7 @@ def distill(
         shared=shared,
         net_arch=net_arch,
         box_loss=box_loss,
-        team_reward=joint.options.team_reward,
+        options=joint.options,
         device=device,
     )
     rng = np.random.default_rng(seed)

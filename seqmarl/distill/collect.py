@@ -17,6 +17,7 @@ import numpy as np
 from seqmarl.distill.policy import DecentralizedPolicy
 from seqmarl.joint import JointPolicy
 from seqmarl.sequential.round import live_agents
+from seqmarl.sequential.teams import other_actions
 
 #: ``behaviour(observations, infos) -> {agent: action}`` for a policy other than the sequential one
 Behaviour = Callable[[dict[str, Any], dict[str, Any]], dict[str, Any]]
@@ -181,7 +182,10 @@ class Collector:
 
     def _advance(self, index: int, actions: dict[str, Any]) -> tuple[dict, dict, list[str]]:
         env = self.envs[index]
-        observations, _, terminations, truncations, infos = env.step(actions)
+        current, current_infos, _ = self._state[index]
+        # a team: the other agents act by the options' `others` (nothing without teams)
+        others = other_actions(self.joint.options, env.action_space, env.agents, current, current_infos, self._rng)
+        observations, _, terminations, truncations, infos = env.step({**actions, **others})
         live = live_agents(self.encoder.agents, env.agents, terminations, truncations)
         if not live:
             return self._reset(index)

@@ -23,6 +23,7 @@ from seqmarl.sequential.env import SequentialEnv
 from seqmarl.sequential.options import SequentialOptions, TeamReward
 from seqmarl.sequential.parallel import as_parallel_env
 from seqmarl.sequential.serialization import space_from_dict, space_to_dict
+from seqmarl.sequential.teams import learner_agents
 
 BoxLoss = Literal["gaussian", "mse"]
 _FORMAT = "seqmarl.DecentralizedPolicy"
@@ -117,6 +118,8 @@ class DecentralizedPolicy:
     :param box_loss: ``"gaussian"`` (log-likelihood, learned std) or ``"mse"`` for ``Box`` actions.
     :param team_reward: how :meth:`evaluate` aggregates rewards (as ``SequentialEnv``'s option).
     :param device: torch device.
+    :param options: the sequential options of the model it was distilled from, instead of
+        ``team_reward`` (their team reward, and the ``learners`` / ``others`` of a team, are used).
     """
 
     def __init__(
@@ -129,6 +132,7 @@ class DecentralizedPolicy:
         box_loss: BoxLoss = "gaussian",
         team_reward: TeamReward = "mean",
         device: str | th.device = "cpu",
+        options: SequentialOptions | None = None,
     ) -> None:
         if box_loss not in ("gaussian", "mse"):
             raise ValueError(f"box_loss must be 'gaussian' or 'mse', not {box_loss!r}.")
@@ -137,9 +141,9 @@ class DecentralizedPolicy:
         # Only own_observation / action masks / action mapping are used: the same rules as training.
         self.encoder = SequentialEncoder(list(possible_agents), self.observation_spaces, self.action_spaces)
         self.shared, self.net_arch, self.box_loss = bool(shared), tuple(int(h) for h in net_arch), box_loss
-        #: the options of evaluation (only the team reward matters to decentralized agents)
-        self.options = SequentialOptions(team_reward=team_reward)
-        self.team_reward = team_reward
+        #: the options of evaluation: the team reward and, for a team, what the other agents do
+        self.options = options if options is not None else SequentialOptions(team_reward=team_reward)
+        self.team_reward = self.options.team_reward
         self.device = th.device(device)
         self.network = AgentNetworks(
             self.encoder.own_obs_dim,
@@ -287,7 +291,7 @@ class DecentralizedPolicy:
         :raises ValueError: for other agents or other spaces.
         """
         par_env = env.parallel_env if isinstance(env, SequentialEnv) else as_parallel_env(env)
-        if tuple(par_env.possible_agents) != self.possible_agents:
+        if tuple(learner_agents(par_env.possible_agents, self.options)) != self.possible_agents:
             raise ValueError(
                 f"The env's agents {list(par_env.possible_agents)} differ from the policy's "
                 f"{list(self.possible_agents)}: use the env the policy was distilled in."
@@ -328,6 +332,7 @@ class DecentralizedPolicy:
                 "box_loss": self.box_loss,
                 "team_reward": self.options.to_dict()["team_reward"],
             },
+            "options": self.options.to_dict(),
             "info": asdict(self.info),
             "weights_sha256": hashlib.sha256(weights).hexdigest(),
         }
@@ -355,8 +360,10 @@ class DecentralizedPolicy:
         if hashlib.sha256(entries[_WEIGHTS]).hexdigest() != meta.get("weights_sha256"):
             raise ValueError(f"{path} is corrupted: its weights do not match their SHA-256.")
         config = dict(meta["config"])
-        # a callable team reward is stored by import path
+        # callables (a team reward, the others' policy) are stored by import path
         config["team_reward"] = SequentialOptions.from_dict({"team_reward": config["team_reward"]}).team_reward
+        if "options" in meta:
+            config["options"] = SequentialOptions.from_dict(meta["options"])
         agents = meta["possible_agents"]
         policy = cls(
             agents,

@@ -32,6 +32,7 @@ from seqmarl.sequential.layout import ObservationLayout
 from seqmarl.sequential.options import ObservationMode, SequentialOptions
 from seqmarl.sequential.parallel import spec_of
 from seqmarl.sequential.serialization import space_from_dict, space_to_dict
+from seqmarl.sequential.teams import learner_agents
 
 #: Observation spaces with a fixed-size flat encoding (also inside Dict/Tuple).
 _FLATTENABLE_OBSERVATIONS = (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
@@ -193,10 +194,11 @@ class SequentialEncoder:
                 f"include_state=True but {env_name} has no `state_space`: use include_state=False or an env "
                 "that implements state()."
             )
+        agents = learner_agents(possible_agents, options)  # a team: the rounds are the learners'
         return cls(
-            possible_agents,
-            observation_spaces,
-            action_spaces,
+            agents,
+            {a: observation_spaces[a] for a in agents},
+            {a: action_spaces[a] for a in agents},
             state_space=state_space if options.include_state else None,
             share_actions=options.share_actions,
             observation_mode=options.observation_mode,

@@ -22,6 +22,7 @@ from seqmarl.sequential.contract import ContractLevel, EnvContract
 from seqmarl.sequential.encoding import SequentialEncoder
 from seqmarl.sequential.options import Order, SequentialOptions, TeamReward
 from seqmarl.sequential.round import RoundBatch, live_agents
+from seqmarl.sequential.teams import other_actions
 
 
 def ended_by_termination(ended: Sequence[str], terminations: Mapping[str, Any]) -> bool:
@@ -148,6 +149,10 @@ class RoundEngine:
         #: real env steps of each copy over its lifetime (sub-steps are ``n_agents`` times more)
         self.real_steps = np.zeros(self.num_envs, dtype=np.int64)
         self._time_limit_info = time_limit_info
+        #: teams: only the learners are in the rounds; the others act on the copy's latest results
+        self._teams = options.learners is not None
+        self._learners = frozenset(self.encoder.agents)
+        self._latest: list[Any] = [None] * self.num_envs
 
     def rng(self, i: int) -> np.random.Generator:
         """Copy ``i``'s order generator (seeded lazily, like gymnasium's ``np_random``)."""
@@ -175,6 +180,9 @@ class RoundEngine:
         self.rounds.begin(
             rows, orders, [r.observations for r in results], [r.infos for r in results], [r.state for r in results]
         )
+        if self._teams:  # the others act on the env's results: keep them until the real step
+            for i, result in zip(rows, results, strict=True):
+                self._latest[i] = result
         return [
             {"acting_agent": order[0], "pettingzoo_infos": copied(r.infos)}
             for order, r in zip(orders, results, strict=True)
@@ -216,10 +224,15 @@ class RoundEngine:
         With worker processes, the copies whose results are in are processed while the others
         still step.
         """
-        packed = self.rounds.packed_joint_actions(ending)
+        packed = None if self._teams else self.rounds.packed_joint_actions(ending)
         joints = JointActions.from_packed(*packed) if packed is not None else JointActions(
             self.rounds.joint_actions(ending)
         )  # fmt: skip
+        if self._teams:  # the learners' joint actions, and the others' for the same real step
+            for joint, i in zip(joints, ending, strict=True):
+                latest = self._latest[i]
+                joint.update(other_actions(self.options, self.spec.action_spaces.__getitem__, latest.agents,
+                                           latest.observations, latest.infos, self.rng(i)))  # fmt: skip
         parts = self.batch.step_parts(ending, joints, self.encoder.includes_state)
         try:
             for positions, results in parts:
@@ -242,7 +255,8 @@ class RoundEngine:
         for i, joint, result, real_step in zip(copies, joints, results, self.real_steps[rows].tolist(), strict=True):
             live = live_agents(enc.agents, result.agents, result.terminations, result.truncations)
             self.contract.check(result.agents, result.observations, live, real_step, i, result.rewards)
-            outcome.rewards[i] = options.checked_team_reward(result.rewards, real_step)
+            team = {a: r for a, r in result.rewards.items() if a in self._learners} if self._teams else result.rewards
+            outcome.rewards[i] = options.checked_team_reward(team, real_step)
             info = outcome.infos[i] = {
                 "round_end": True,
                 "joint_action": joint,
@@ -271,6 +285,9 @@ class RoundEngine:
                 [r.infos for r in following],
                 [r.state for r in following],
             )
+            if self._teams:
+                for i, result in zip(continuing, following, strict=True):
+                    self._latest[i] = result
             for i, order in zip(continuing, orders, strict=True):
                 outcome.infos[i]["acting_agent"] = order[0]
 

@@ -26,6 +26,9 @@ Order = Literal["fixed", "random"] | OrderFn
 TeamRewardFn = Callable[[Mapping[str, float]], float]
 TeamReward = Literal["mean", "sum"] | TeamRewardFn
 ObservationMode = Literal["flat", "dict"]
+#: ``others(observations, infos) -> {agent: action}`` for the agents that are not learners
+OthersFn = Callable[[Mapping[str, Any], Mapping[str, Any]], Mapping[str, Any]]
+Others = Literal["random"] | OthersFn
 
 _ORDERS = ("fixed", "random")
 _TEAM_REWARDS = ("mean", "sum")
@@ -61,6 +64,8 @@ class OptionKeywords(TypedDict, total=False):
     include_state: bool
     observation_mode: ObservationMode
     share_actions: bool
+    learners: Sequence[str] | None
+    others: Others
 
 
 @dataclass(frozen=True)
@@ -81,6 +86,11 @@ class SequentialOptions:
     :param observation_mode: ``"flat"`` Box (``"MlpPolicy"``) or ``"dict"`` (``"MultiInputPolicy"``).
     :param share_actions: show the previous agents' actions (the transformation). ``False`` hides
         them: the independent-learners baseline with one shared policy.
+    :param learners: the agents the learner controls (a team); ``None``: every agent. The others act
+        by ``others`` at each real step; the team reward is over the learners' rewards.
+    :param others: what the other agents do: ``"random"`` (uniform actions, seeded) or
+        ``callable(observations, infos) -> {agent: action}`` (a fixed or scripted team), given the
+        others' own observations and infos.
     """
 
     order: Order = "fixed"
@@ -88,6 +98,8 @@ class SequentialOptions:
     include_state: bool = False
     observation_mode: ObservationMode = "flat"
     share_actions: bool = True
+    learners: tuple[str, ...] | None = None
+    others: Others = "random"
 
     def __post_init__(self) -> None:
         if not (self.order in _ORDERS if isinstance(self.order, str) else callable(self.order)):
@@ -101,6 +113,14 @@ class SequentialOptions:
             if not isinstance(value, bool | np.bool_):
                 raise TypeError(f"{name} must be True or False, not {value!r}.")
             object.__setattr__(self, name, bool(value))
+        if self.learners is not None:
+            if isinstance(self.learners, str) or not all(isinstance(a, str) for a in self.learners):
+                raise TypeError(f"learners must be a list of agent names, not {self.learners!r}.")
+            if not self.learners or len(set(self.learners)) != len(self.learners):
+                raise ValueError(f"learners must name at least one agent, each once, got {list(self.learners)}.")
+            object.__setattr__(self, "learners", tuple(self.learners))
+        if not (self.others == "random" if isinstance(self.others, str) else callable(self.others)):
+            raise ValueError(f"others must be 'random' or a callable(observations, infos), not {self.others!r}.")
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -139,7 +159,7 @@ class SequentialOptions:
         if unknown:
             raise ValueError(f"Unknown sequential options {unknown}; the options are {list(cls.keys())}.")
         values = dict(data)
-        for name, words in (("order", _ORDERS), ("team_reward", _TEAM_REWARDS)):
+        for name, words in (("order", _ORDERS), ("team_reward", _TEAM_REWARDS), ("others", ("random",))):
             value = values.get(name)
             if isinstance(value, str) and value not in words and (":" in value or "." in value):
                 try:
@@ -158,9 +178,10 @@ class SequentialOptions:
             local function), saying how to make it savable.
         """
         data: dict[str, Any] = dataclasses.asdict(self)
-        for name in ("order", "team_reward"):
+        for name in ("order", "team_reward", "others"):
             if callable(data[name]):
                 data[name] = import_path(data[name], f"The {name} callable")
+        data["learners"] = None if self.learners is None else list(self.learners)
         return data
 
     def replace(self, **changes: Any) -> SequentialOptions:

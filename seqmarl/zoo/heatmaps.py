@@ -150,7 +150,9 @@ def matrix_game_joint_probabilities(
     :param t: the move (time step) at which the policy is queried, for repeated games.
     :param options: the :class:`~seqmarl.SequentialOptions` the model was trained with, when
         ``model`` is not already a ``JointPolicy``.
-    :return: array of shape ``(len(tasks), k_1, ..., k_n)``, each task's slice summing to 1.
+    :return: array of shape ``(len(tasks), k_1, ..., k_n)``, each task's slice summing to 1; axis
+        ``i + 1`` is ``possible_agents[i]``, a team's others included (uniform for
+        ``others="random"``, their scripted action otherwise).
     """
     from seqmarl.joint import JointPolicy
 
@@ -166,8 +168,34 @@ def matrix_game_joint_probabilities(
         infos = {agent: {"task": m} for agent in game.possible_agents}
         # A matrix game's state is the observation every agent receives.
         state = next(iter(observations.values())) if policy.encoder.includes_state else None
-        rows.append(policy.joint_action_probabilities(observations, infos=infos, state=state))
+        probs = policy.joint_action_probabilities(observations, infos=infos, state=state)
+        rows.append(_with_the_others(probs, policy, game, observations, infos))
     return np.stack(rows)
+
+
+def _with_the_others(
+    probs: FloatArray, policy: JointPolicy, game: MatrixGame, observations: Any, infos: Any
+) -> FloatArray:
+    """The learners' joint distribution extended to every player of the game.
+
+    The others act at the real step, independently of the learners' round: uniformly for
+    ``others="random"``, by the callable's action otherwise. Axes follow ``possible_agents``.
+    """
+    options = policy.options
+    if options.learners is None:
+        return probs
+    learners = [a for a in game.possible_agents if a in set(options.learners)]
+    others = [a for a in game.possible_agents if a not in set(learners)]
+    if isinstance(options.others, str):  # "random"
+        marginals = {a: np.full(int(game.action_space(a).n), 1.0 / int(game.action_space(a).n)) for a in others}
+    else:
+        actions = options.others({a: observations[a] for a in others}, {a: infos[a] for a in others})
+        marginals = {a: np.eye(int(game.action_space(a).n))[int(actions[a])] for a in others}
+    joint = probs
+    for a in others:
+        joint = np.multiply.outer(joint, marginals[a])
+    axes = learners + others  # the order of joint's axes; put them back in possible_agents order
+    return np.transpose(joint, [axes.index(a) for a in game.possible_agents])
 
 
 def plot_matrix_game_policy(

@@ -1,0 +1,123 @@
+"""Teams: the learner controls the listed agents; the others act by a given policy at the real step."""
+
+import numpy as np
+import pytest
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from seqmarl import DecentralizedPolicy, JointPolicy, SequentialEnv, distill, evaluate_joint, make_sequential_vec_env
+from tests.test_vec_env import assert_same, without_time
+from tests.toy_envs import ToyEnv, first_actions
+
+
+def rewards(t, actions):
+    return {a: float(int(a[1:]) + 1) * t for a in actions}  # a0 gets t, a1 2t, a2 3t, a3 4t
+
+
+def team_toy(**kwargs):
+    return ToyEnv(n_agents=4, reward_fn=rewards, episode_length=3, **kwargs)
+
+
+def test_only_the_learners_take_part_and_the_others_act_at_the_real_step():
+    par_env = team_toy()
+    env = SequentialEnv(par_env, learners=["a2", "a0"], others=first_actions)
+    assert env.encoder.agents == ("a0", "a2") and env.n_agents == 2  # possible_agents order
+    env.reset(seed=0)
+    acting = []
+    for action in (1, 2):
+        acting.append(env.acting_agent)
+        _, reward, *_, info = env.step(action)
+    assert acting == ["a0", "a2"]
+    assert par_env.received == [{"a0": 1, "a2": 2, "a1": 0, "a3": 0}]  # the others' scripted actions
+    assert reward == (1.0 + 3.0) / 2  # the team reward is over the learners' rewards
+    assert info["agent_rewards"] == {"a0": 1.0, "a1": 2.0, "a2": 3.0, "a3": 4.0}
+
+
+def test_random_others_are_reproducible():
+    def received(seed):
+        par_env = team_toy()
+        env = SequentialEnv(par_env, learners=["a0"])
+        env.reset(seed=seed)
+        for _ in range(3):
+            env.step(0)
+        return par_env.received
+
+    assert received(1) == received(1)
+    assert received(1) != received(2)
+
+
+def test_the_batched_vec_env_is_the_per_env_path_with_teams():
+    options = {"learners": ["a1", "a3"], "order": "random"}
+    batched = make_sequential_vec_env(team_toy, n_envs=3, seed=4, options=options)
+    reference = make_sequential_vec_env(team_toy, n_envs=3, seed=4, options=options, vec_env_cls=DummyVecEnv)
+    assert_same(batched.reset(), reference.reset())
+    rng = np.random.default_rng(0)
+    for t in range(12):
+        actions = rng.integers(0, 3, 3)
+        got, want = batched.step(actions), reference.step(actions)
+        for x, y in zip(got[:3], want[:3], strict=True):
+            assert_same(x, y, f"step {t}")
+        assert_same(without_time(got[3]), without_time(want[3]), f"step {t} infos")
+
+
+def test_the_joint_policy_acts_for_the_learners_and_evaluation_plays_the_others(tmp_path):
+    env = SequentialEnv(team_toy(), learners=["a0", "a2"], others=first_actions)
+    model = PPO("MlpPolicy", env, n_steps=16, seed=0, device="cpu")
+    policy = JointPolicy(model, env)
+    observations, infos = team_toy().reset(seed=0)
+    assert sorted(policy.predict(observations, infos=infos)) == ["a0", "a2"]
+    mean, _ = evaluate_joint(policy, team_toy(), n_eval_episodes=2, seed=0)
+    assert mean == pytest.approx((1 + 3) / 2 * (1 + 2 + 3))  # the learners' team reward over 3 real steps
+    loaded = JointPolicy.load(policy.save(tmp_path / "team.zip"), env=team_toy())
+    assert loaded.options.learners == ("a0", "a2") and loaded.options.others is first_actions
+    decentralized = distill(model, team_toy, n_samples=60, epochs=2, n_envs=2, progress_bar=False, options=env.options)
+    assert decentralized.possible_agents == ("a0", "a2")
+    assert decentralized.evaluate(team_toy(), n_eval_episodes=2, seed=0)[0] == pytest.approx(mean)
+    again = DecentralizedPolicy.load(decentralized.save(tmp_path / "team.pt"))
+    assert again.options.learners == ("a0", "a2")
+
+
+def test_unknown_learners_are_refused():
+    with pytest.raises(ValueError, match=r"learners \['b9'\] are not agents of the env"):
+        SequentialEnv(team_toy(), learners=["a0", "b9"])
+    with pytest.raises(ValueError, match="others must be 'random' or a callable"):
+        SequentialEnv(team_toy(), learners=["a0"], others="greedy")
+
+
+def test_one_magent2_team_against_a_random_one():
+    pytest.importorskip("magent2")
+    import warnings
+
+    from seqmarl.envs import make
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        par_env = make("magent2/battle_v4", map_size=15)
+        red = [a for a in par_env.possible_agents if a.startswith("red")]
+        env = SequentialEnv(par_env, learners=red)
+        assert env.n_agents == len(red) < len(par_env.possible_agents)
+        env.reset(seed=0)
+        for _ in range(2 * len(red)):  # two real steps: every red agent acts in each round
+            _, _, terminated, truncated, info = env.step(env.action_space.sample())
+        assert env.real_steps == 2 and not (terminated or truncated)
+        assert set(info["joint_action"]) == set(par_env.possible_agents)  # blue played too
+
+
+def test_a_matrix_game_team_is_scored_exactly_and_drawn_with_its_partner():
+    from seqmarl.envs import make
+    from seqmarl.evaluation import exact_score
+    from seqmarl.zoo.heatmaps import matrix_game_joint_probabilities
+
+    game = make("matrix-climbing")
+    env = SequentialEnv(game, learners=["player_1"], others=first_actions)
+    model = PPO("MlpPolicy", env, n_steps=16, seed=0, device="cpu")
+    policy = JointPolicy(model, env)
+    probs = matrix_game_joint_probabilities(policy, game)[0]
+    assert probs.shape == (3, 3) and probs.sum() == pytest.approx(1.0)
+    assert probs[1:].sum() == 0.0  # player_0 (axis 0) always plays its scripted action 0
+    greedy = int(np.argmax(probs[0]))
+    assert exact_score(policy, game) == game.payoffs[0, 0, greedy]
+    randomly = JointPolicy(model, SequentialEnv(game, learners=["player_1"]))
+    probs = matrix_game_joint_probabilities(randomly, game)[0]
+    assert np.allclose(probs.sum(axis=1), 1 / 3)  # a random partner: uniform over player_0's actions
+    assert exact_score(randomly, game) is None  # no deterministic joint policy to score
