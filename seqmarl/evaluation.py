@@ -16,7 +16,7 @@ from seqmarl.sequential.env import SequentialEnv
 from seqmarl.sequential.options import SequentialOptions
 from seqmarl.sequential.parallel import as_parallel_env
 from seqmarl.sequential.round import live_agents
-from seqmarl.sequential.teams import learner_agents, other_actions
+from seqmarl.sequential.teams import learner_agents, learner_rewards, other_actions
 from seqmarl.sequential.vec_env import SequentialVecEnv
 
 #: ``act(observations) -> {agent: action}``: a deterministic joint policy, as an exact scorer takes it
@@ -96,7 +96,6 @@ def play_episodes(
     returns: list[float] = []
     lengths: list[int] = []
     rng = np.random.default_rng(seed)  # the other team's random actions (options.learners)
-    learners = set(possible_agents)
     for episode in range(n_episodes):
         observations, infos = par_env.reset(seed=None if seed is None else seed + episode)
         live = live_agents(possible_agents, par_env.agents)
@@ -106,8 +105,7 @@ def play_episodes(
             actions.update(other_actions(options, par_env.action_space, par_env.agents, observations, infos, rng))
             observations, rewards, terminations, truncations, infos = par_env.step(actions)
             length += 1
-            team = {a: r for a, r in rewards.items() if a in learners} if options.learners is not None else rewards
-            total += options.checked_team_reward(team, length)
+            total += options.checked_team_reward(learner_rewards(options, rewards), length)
             live = live_agents(possible_agents, par_env.agents, terminations, truncations)
             if max_episode_steps is not None and live and length >= max_episode_steps:
                 raise EpisodeLimitError(
@@ -200,6 +198,8 @@ def _batch_episodes(
     if tuple(learner_agents(batch.spec.possible_agents, options)) != agents:
         raise ValueError(f"The vec env's agents {batch.spec.possible_agents} differ from the policy's {list(agents)}.")
     copies = list(range(batch.num_envs))
+    spaces = batch.spec.action_spaces
+    rng = np.random.default_rng(seed)  # the other team's random actions (options.learners)
     returns: list[float] = []
     lengths: list[int] = []
     while len(returns) < n:
@@ -214,10 +214,13 @@ def _batch_episodes(
                 [results[i].observations for i in active], deterministic, [results[i].infos for i in active],
                 [results[i].state for i in active] if with_state else None, [live[i] for i in active],
             )  # fmt: skip
+            for i, joint in zip(active, joints, strict=True):
+                joint.update(other_actions(options, spaces.__getitem__, results[i].agents, results[i].observations,
+                                           results[i].infos, rng))  # fmt: skip
             for i, result in zip(active, batch.step(active, joints, with_state), strict=True):
                 results[i] = result
                 steps[i] += 1
-                totals[i] += options.checked_team_reward(result.rewards, steps[i])
+                totals[i] += options.checked_team_reward(learner_rewards(options, result.rewards), steps[i])
                 live[i] = live_agents(agents, result.agents, result.terminations, result.truncations)
                 if max_episode_steps is not None and live[i] and steps[i] >= max_episode_steps:
                     raise EpisodeLimitError(

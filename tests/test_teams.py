@@ -68,6 +68,9 @@ def test_the_joint_policy_acts_for_the_learners_and_evaluation_plays_the_others(
     assert sorted(policy.predict(observations, infos=infos)) == ["a0", "a2"]
     mean, _ = evaluate_joint(policy, team_toy(), n_eval_episodes=2, seed=0)
     assert mean == pytest.approx((1 + 3) / 2 * (1 + 2 + 3))  # the learners' team reward over 3 real steps
+    options = {"learners": ["a0", "a2"], "others": first_actions}
+    vec_env = make_sequential_vec_env(team_toy, n_envs=2, seed=0, options=options)
+    assert evaluate_joint(JointPolicy(model, vec_env), vec_env, n_eval_episodes=3, seed=0)[0] == pytest.approx(mean)
     loaded = JointPolicy.load(policy.save(tmp_path / "team.zip"), env=team_toy())
     assert loaded.options.learners == ("a0", "a2") and loaded.options.others is first_actions
     decentralized = distill(model, team_toy, n_samples=60, epochs=2, n_envs=2, progress_bar=False, options=env.options)

@@ -58,3 +58,11 @@ def test_one_copy_as_a_pettingzoo_env_trains_with_sequential_env():
     model = PPO("MlpPolicy", env, n_steps=24, batch_size=24, n_epochs=1, gamma=transformed_gamma(0.99, env.n_agents))
     model.learn(48)
     assert env.real_steps == 16
+
+
+def test_one_copy_passes_pettingzoo_api_and_seed_tests():
+    from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+    parallel_api_test(VmasParallelEnv("balance", max_steps=20, seed=0), num_cycles=40)
+    parallel_seed_test(lambda: VmasParallelEnv("balance", max_steps=20))
+    parallel_api_test(VmasParallelEnv("navigation", continuous_actions=False, max_steps=20, seed=0), num_cycles=40)

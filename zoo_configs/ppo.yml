@@ -75,3 +75,19 @@ butterfly/pistonball_v6:
   learning_rate: lin_2.5e-4
   clip_range: 0.1
   ent_coef: 0.01
+
+# Level-based foraging and the robotic warehouse (Gymnasium multi-agent envs through
+# seqmarl.adapters.gymnasium_ma), with EPyMARL's convention: the team reward is the sum of the
+# agents' rewards. Starting points, not tuned.
+lbf/Foraging-8x8-2p-3f-v3: &epymarl
+  team_reward: sum
+  n_timesteps: 1000000
+  n_envs: 8
+  n_steps: 128
+  batch_size: 256
+  n_epochs: 5
+  learning_rate: 5.0e-4
+  gae_lambda: 0.95
+  ent_coef: 0.01
+  marl_gamma: 0.99
+rware/rware-tiny-2ag-v2: *epymarl

@@ -11,6 +11,7 @@ id                        builds                              install
 ``butterfly/<module>``    ``pettingzoo.butterfly.<module>``   ``seqmarl[butterfly]``
 ``magent2/<module>``      ``magent2.environments.<module>``   ``seqmarl[magent2]``
 ``smax/<map>``            JaxMARL's SMAX (the SMAC stand-in)  ``seqmarl[jaxmarl]``
+``jaxmarl/<jaxmarl id>``  ``jaxmarl.make(id)`` (e.g. its MPE)  ``seqmarl[jaxmarl]``
 ========================= =================================== ========================
 
 e.g. ``make("lbf/Foraging-8x8-2p-3f-v3")``, ``make("mamujoco/HalfCheetah-6x1")``. The builders
@@ -159,13 +160,31 @@ def _mamujoco_tasks() -> list[str]:
 
 
 def _smax(map_name: str, **kwargs: Any) -> ParallelEnv:
+    if map_name not in _smax_maps():
+        raise UnknownTaskError(map_name)
     from seqmarl.adapters.jaxmarl import SmaxParallelEnv
 
     return SmaxParallelEnv(map_name, **kwargs)
 
 
 def _smax_maps() -> list[str]:
-    return ["2s3z", "3m", "3s5z", "5m_vs_6m", "8m", "10m_vs_11m", "25m", "27m_vs_30m", "3s_vs_5z", "6h_vs_8z"]
+    from jaxmarl.environments.smax.smax_env import MAP_NAME_TO_SCENARIO
+
+    return sorted(MAP_NAME_TO_SCENARIO)
+
+
+def _jaxmarl(env_id: str, **kwargs: Any) -> ParallelEnv:
+    if env_id not in _jaxmarl_ids():
+        raise UnknownTaskError(env_id)
+    from seqmarl.adapters.jaxmarl import JaxMarlParallelEnv
+
+    return JaxMarlParallelEnv(env_id, **kwargs)
+
+
+def _jaxmarl_ids() -> list[str]:
+    from jaxmarl.registration import registered_envs
+
+    return list(registered_envs)
 
 
 FAMILIES: dict[str, Family] = {
@@ -187,7 +206,45 @@ FAMILIES: dict[str, Family] = {
         lambda: _submodules("magent2.environments"),
     ),
     "smax": Family(_smax, "jaxmarl", "jaxmarl", _smax_maps),
+    "jaxmarl": Family(_jaxmarl, "jaxmarl", "jaxmarl", _jaxmarl_ids),
 }
+
+
+def _vmas_batch(scenario: str, num_envs: int, seed: int | None, **kwargs: Any) -> Any:
+    from seqmarl.adapters.vmas import VmasEnvBatch
+
+    return VmasEnvBatch(scenario, num_envs, seed=seed, **kwargs)
+
+
+def _smax_batch(map_name: str, num_envs: int, seed: int | None, **kwargs: Any) -> Any:
+    from seqmarl.adapters.jaxmarl import JaxMarlEnvBatch, make_smax
+
+    return JaxMarlEnvBatch(make_smax(map_name, **kwargs), num_envs, seed=seed)
+
+
+def _jaxmarl_batch(env_id: str, num_envs: int, seed: int | None, **kwargs: Any) -> Any:
+    from seqmarl.adapters.jaxmarl import JaxMarlEnvBatch
+
+    return JaxMarlEnvBatch(env_id, num_envs, seed=seed, **kwargs)
+
+
+#: families simulated as one batch of copies (torch or JAX): ``build(task, num_envs, seed, **kwargs)``
+NATIVE_BATCHES: dict[str, Callable[..., Any]] = {"vmas": _vmas_batch, "smax": _smax_batch, "jaxmarl": _jaxmarl_batch}
+
+
+def make_family_batch(env_id: str, num_envs: int, seed: int | None = None, **kwargs: Any) -> Any | None:
+    """The native batch backend of ``<family>/<task>`` (``VmasEnvBatch``, ``JaxMarlEnvBatch``), if it has one.
+
+    :class:`~seqmarl.SequentialVecEnv` over it steps every copy in one simulator call instead of
+    one env object per copy. ``None`` for other ids.
+    """
+    prefix, _, task = env_id.partition("/")
+    if prefix not in NATIVE_BATCHES:
+        return None
+    _need(FAMILIES[prefix])
+    if task not in FAMILIES[prefix].tasks():
+        raise _unknown_task(env_id)
+    return NATIVE_BATCHES[prefix](task, num_envs, seed, **kwargs)
 
 
 def make_family_env(env_id: str, **kwargs: Any) -> ParallelEnv:
@@ -204,8 +261,14 @@ def make_family_env(env_id: str, **kwargs: Any) -> ParallelEnv:
     except ImportError as exc:  # a module the family's env needs (pymunk for butterfly, mujoco...)
         raise ImportError(f'{env_id!r} needs {exc.name or exc}: pip install "seqmarl[{family.extra}]".') from exc
     except UnknownTaskError:
-        known = family.tasks()
-        close = difflib.get_close_matches(task, known, n=3, cutoff=0.5)
-        hint = f" Did you mean {' or '.join(repr(f'{prefix}/{c}') for c in close)}?" if close else ""
-        listed = f" Its tasks include {', '.join(known[:12])}{', ...' if len(known) > 12 else ''}." if known else ""
-        raise ValueError(f"Unknown {prefix} task {task!r} in {env_id!r}.{hint}{listed}") from None
+        raise _unknown_task(env_id) from None
+
+
+def _unknown_task(env_id: str) -> ValueError:
+    """The error for a task its family does not have, suggesting the closest ones."""
+    prefix, _, task = env_id.partition("/")
+    known = FAMILIES[prefix].tasks()
+    close = difflib.get_close_matches(task, known, n=3, cutoff=0.5)
+    hint = f" Did you mean {' or '.join(repr(f'{prefix}/{c}') for c in close)}?" if close else ""
+    listed = f" Its tasks include {', '.join(known[:12])}{', ...' if len(known) > 12 else ''}." if known else ""
+    return ValueError(f"Unknown {prefix} task {task!r} in {env_id!r}.{hint}{listed}")

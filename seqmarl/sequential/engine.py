@@ -22,7 +22,7 @@ from seqmarl.sequential.contract import ContractLevel, EnvContract
 from seqmarl.sequential.encoding import SequentialEncoder
 from seqmarl.sequential.options import Order, SequentialOptions, TeamReward
 from seqmarl.sequential.round import RoundBatch, live_agents
-from seqmarl.sequential.teams import other_actions
+from seqmarl.sequential.teams import learner_rewards, other_actions
 
 
 def ended_by_termination(ended: Sequence[str], terminations: Mapping[str, Any]) -> bool:
@@ -151,7 +151,6 @@ class RoundEngine:
         self._time_limit_info = time_limit_info
         #: teams: only the learners are in the rounds; the others act on the copy's latest results
         self._teams = options.learners is not None
-        self._learners = frozenset(self.encoder.agents)
         self._latest: list[Any] = [None] * self.num_envs
 
     def rng(self, i: int) -> np.random.Generator:
@@ -255,8 +254,7 @@ class RoundEngine:
         for i, joint, result, real_step in zip(copies, joints, results, self.real_steps[rows].tolist(), strict=True):
             live = live_agents(enc.agents, result.agents, result.terminations, result.truncations)
             self.contract.check(result.agents, result.observations, live, real_step, i, result.rewards)
-            team = {a: r for a, r in result.rewards.items() if a in self._learners} if self._teams else result.rewards
-            outcome.rewards[i] = options.checked_team_reward(team, real_step)
+            outcome.rewards[i] = options.checked_team_reward(learner_rewards(options, result.rewards), real_step)
             info = outcome.infos[i] = {
                 "round_end": True,
                 "joint_action": joint,

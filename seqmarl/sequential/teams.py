@@ -84,3 +84,11 @@ def other_actions(
             f"The others policy gave no action for {missing}: it must act for every agent that is not a learner."
         )
     return {a: given[a] for a in others}
+
+
+def learner_rewards(options: SequentialOptions, rewards: Mapping[str, Any]) -> Mapping[str, Any]:
+    """The rewards the team reward is taken over: the learners' (every agent's without teams)."""
+    if options.learners is None:
+        return rewards
+    learners = set(options.learners)
+    return {a: r for a, r in rewards.items() if a in learners}

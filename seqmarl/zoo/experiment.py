@@ -33,9 +33,10 @@ import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor
 
 from seqmarl.envs import make
+from seqmarl.envs.families import NATIVE_BATCHES, make_family_batch
 from seqmarl.evaluation import ExactlyScorable, evaluate_joint, exact_score
 from seqmarl.files import atomic_path
 from seqmarl.joint import JointPolicy, read_policy_entry
@@ -43,7 +44,7 @@ from seqmarl.sequential.contract import ContractLevel
 from seqmarl.sequential.options import SequentialOptions
 from seqmarl.sequential.parallel import as_parallel_env
 from seqmarl.sequential.serialization import import_object
-from seqmarl.sequential.vec_env import make_sequential_vec_env
+from seqmarl.sequential.vec_env import SequentialVecEnv, make_sequential_vec_env
 from seqmarl.zoo.callbacks import PolicyCheckpointCallback, TeamEvalCallback
 from seqmarl.zoo.hyperparams import (
     ExperimentConfig,
@@ -160,6 +161,7 @@ def build_vec_env(
     vec_env: str = "sequential",
     n_workers: int = 0,
     check_env_contract: ContractLevel = "cheap",
+    native_batch: Callable[[int, int | None], Any] | None = None,
 ) -> VecEnv:
     """The training VecEnv of a config.
 
@@ -167,6 +169,8 @@ def build_vec_env(
         (SB3's VecEnvs over ``SequentialEnv`` copies).
     :param n_workers: worker processes that step the PettingZoo envs of a ``"sequential"`` VecEnv.
     :param check_env_contract: how strictly the envs' results are checked (``"full"``: ``--check-env``).
+    :param native_batch: ``(num_envs, seed) -> EnvBatch`` of a natively batched family (VMAS, SMAX,
+        JaxMARL): a ``"sequential"`` VecEnv without workers runs on it instead of ``env_fn`` copies.
     """
     if vec_env not in VEC_ENVS:
         raise UsageError(f"Unknown --vec-env {vec_env!r}; choose one of {sorted(VEC_ENVS)}.")
@@ -174,6 +178,14 @@ def build_vec_env(
         raise UsageError("--n-workers applies to --vec-env sequential; subproc already uses one process per env.")
     if n_workers < 0:
         raise UsageError(f"--n-workers must be >= 0, got {n_workers}.")
+    if native_batch is not None and vec_env == "sequential" and not n_workers:
+        batched = SequentialVecEnv(
+            native_batch(config.n_envs, seed), config.options, check_env_contract=check_env_contract
+        )
+        if seed is not None:
+            batched.seed(seed)
+            batched.action_space.seed(seed)
+        return VecMonitor(batched)
     vec_env_kwargs = {"n_workers": n_workers} if n_workers else None
     return make_sequential_vec_env(
         env_fn,
@@ -376,7 +388,14 @@ def run_training(
     def env_fn() -> Any:
         return make_env(env_id, merged_env_kwargs, config.parallel_wrappers)
 
-    train_env = build_vec_env(env_fn, config, seed, vec_env, n_workers, "full" if check_env else "cheap")
+    native = None
+    if not config.parallel_wrappers and NATIVE_BATCHES.get(env_id.partition("/")[0]):
+
+        def native(num_envs: int, batch_seed: int | None) -> Any:
+            return make_family_batch(env_id, num_envs, batch_seed, **merged_env_kwargs)
+
+    contract: ContractLevel = "full" if check_env else "cheap"
+    train_env = build_vec_env(env_fn, config, seed, vec_env, n_workers, contract, native)
     try:
         if initial_model is None:
             model = build_model(config, train_env, seed, device, verbose)
