@@ -66,3 +66,25 @@ def test_one_copy_passes_pettingzoo_api_and_seed_tests():
     parallel_api_test(VmasParallelEnv("balance", max_steps=20, seed=0), num_cycles=40)
     parallel_seed_test(lambda: VmasParallelEnv("balance", max_steps=20))
     parallel_api_test(VmasParallelEnv("navigation", continuous_actions=False, max_steps=20, seed=0), num_cycles=40)
+
+
+def test_the_sequential_env_passes_sb3s_checker_and_200_random_sub_steps():
+    import warnings
+
+    from stable_baselines3.common.env_checker import check_env
+
+    env = SequentialEnv(VmasParallelEnv("balance", max_steps=10, seed=0))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env)
+    assert [str(w.message) for w in caught] == []
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    rounds = 0
+    for _ in range(200):
+        _, _, terminated, truncated, info = env.step(env.action_space.sample())
+        rounds += "joint_action" in info
+        if terminated or truncated:
+            assert truncated and not terminated  # the default time limit truncates
+            env.reset()
+    assert rounds == 200 // env.n_agents
