@@ -3,7 +3,8 @@
 import pytest
 
 from seqmarl.envs import MatrixGame
-from seqmarl.zoo.experiment import RunFolder, UsageError, make_env, resolve_config, run_training, safe_env_name
+from seqmarl.zoo.experiment import UsageError, make_env, resolve_config, run_training
+from seqmarl.zoo.run_folder import RunFolder, safe_env_name
 
 
 def test_env_ids_and_import_paths():

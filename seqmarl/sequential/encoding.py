@@ -29,45 +29,17 @@ from gymnasium import spaces
 
 from seqmarl.sequential.actions import ActionRules, row_index
 from seqmarl.sequential.layout import ObservationLayout
+from seqmarl.sequential.observation_spaces import (
+    LARGE_OBSERVATION,
+    check_flattenable,
+    flat_bounds,
+    is_image,
+    is_masked_observation_space,
+)
 from seqmarl.sequential.options import ObservationMode, SequentialOptions
 from seqmarl.sequential.parallel import spec_of
 from seqmarl.sequential.serialization import space_from_dict, space_to_dict
 from seqmarl.sequential.teams import learner_agents
-
-#: Observation spaces with a fixed-size flat encoding (also inside Dict/Tuple).
-_FLATTENABLE_OBSERVATIONS = (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
-
-
-#: own observations larger than this (numbers) are large enough to deserve dict mode
-_LARGE_OBSERVATION = 10_000
-
-
-def _is_image(space: spaces.Space) -> bool:
-    """An image, as SB3 sees one: a 3-D ``uint8`` Box (channels first or last)."""
-    return isinstance(space, spaces.Box) and len(space.shape) == 3 and space.dtype == np.uint8
-
-
-def _is_masked_observation_space(space: spaces.Space) -> bool:
-    """PettingZoo's convention for action masks: ``Dict(observation=..., action_mask=...)``."""
-    return isinstance(space, spaces.Dict) and set(space.spaces) == {"observation", "action_mask"}
-
-
-def _check_flattenable(space: spaces.Space, what: str) -> None:
-    if isinstance(space, (spaces.Dict, spaces.Tuple)):
-        for sub in space.spaces.values() if isinstance(space, spaces.Dict) else space.spaces:
-            _check_flattenable(sub, what)
-    elif not isinstance(space, _FLATTENABLE_OBSERVATIONS):
-        raise TypeError(
-            f"{what} is a {type(space).__name__} space, which has no fixed-size encoding. "
-            "Wrap the PettingZoo env so that it returns Box, Discrete, MultiDiscrete, MultiBinary "
-            "(or Dict/Tuple of those) observations, e.g. pad variable-size observations."
-        )
-
-
-def _bounds(space: spaces.Space) -> tuple[np.ndarray, np.ndarray]:
-    flat = spaces.flatten_space(space)
-    assert isinstance(flat, spaces.Box)
-    return flat.low.astype(np.float64).ravel(), flat.high.astype(np.float64).ravel()
 
 
 class SequentialEncoder:
@@ -129,8 +101,8 @@ class SequentialEncoder:
         self._state_space = state_space
         state_low, state_high = (np.zeros(0), np.zeros(0))
         if state_space is not None:
-            _check_flattenable(state_space, "The env's state_space")
-            state_low, state_high = _bounds(state_space)
+            check_flattenable(state_space, "The env's state_space")
+            state_low, state_high = flat_bounds(state_space)
 
         sizes = {
             "observation": 0 if self.image_shape is not None else self.own_obs_dim,
@@ -236,12 +208,12 @@ class SequentialEncoder:
             if agent not in observation_spaces:
                 raise ValueError(f"No observation space for agent {agent!r}.")
             space = observation_spaces[agent]
-            masked = _is_masked_observation_space(space)
+            masked = is_masked_observation_space(space)
             own = space["observation"] if masked else space  # type: ignore[index]
-            _check_flattenable(own, f"The observation space of agent {agent!r}")
+            check_flattenable(own, f"The observation space of agent {agent!r}")
             self._own_spaces[agent] = own
             self._obs_has_mask[agent] = masked
-            low, high = _bounds(own)
+            low, high = flat_bounds(own)
             lows.append(low)
             highs.append(high)
         self.own_obs_dims = {a: low.size for a, low in zip(self.agents, lows, strict=True)}
@@ -269,8 +241,8 @@ class SequentialEncoder:
 
     def _init_images(self) -> None:
         """Image observations: kept images (channels first, uint8) in dict mode; a warning in flat mode."""
-        shapes = {tuple(s.shape or ()) for s in self._own_spaces.values() if _is_image(s)}
-        every = all(_is_image(s) for s in self._own_spaces.values())
+        shapes = {tuple(s.shape or ()) for s in self._own_spaces.values() if is_image(s)}
+        every = all(is_image(s) for s in self._own_spaces.values())
         #: ``(channels, height, width)`` of the agents' image observations in dict mode, else ``None``
         self.image_shape: tuple[int, int, int] | None = None
         #: the dtype of own observations: ``uint8`` for images kept as images, else ``float32``
@@ -282,7 +254,7 @@ class SequentialEncoder:
             height_width_channels = (shape[2], shape[0], shape[1]) if self._channels_last else shape
             self.image_shape = height_width_channels  # type: ignore[assignment]
             self.own_dtype = np.uint8
-        elif self.observation_mode == "flat" and (shapes or self.own_obs_dim > _LARGE_OBSERVATION):
+        elif self.observation_mode == "flat" and (shapes or self.own_obs_dim > LARGE_OBSERVATION):
             warnings.warn(
                 f"The agents' observations are {'images' if shapes else f'{self.own_obs_dim} numbers'}: flat mode "
                 'feeds them to an MLP, one float32 per pixel. Use observation_mode="dict" with '

@@ -41,8 +41,9 @@ from optuna.study import MaxTrialsCallback
 from optuna.trial import TrialState
 
 from seqmarl.zoo.callbacks import TeamEvalCallback
-from seqmarl.zoo.experiment import UsageError, make_env, resolve_config, run_training, safe_env_name
+from seqmarl.zoo.experiment import UsageError, make_env, resolve_config, run_training
 from seqmarl.zoo.hyperparams import MissingEntryError, load_entry
+from seqmarl.zoo.run_folder import safe_env_name
 from seqmarl.zoo.samplers import HYPERPARAMS_SAMPLER
 
 SAMPLERS = ("tpe", "random")

@@ -27,7 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from seqmarl.zoo.callbacks import EVALUATIONS_FILE
-from seqmarl.zoo.experiment import safe_env_name
+from seqmarl.zoo.run_folder import safe_env_name
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
