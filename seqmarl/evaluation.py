@@ -72,6 +72,39 @@ class EpisodeLimitError(RuntimeError):
     """An evaluation episode ran past ``max_episode_steps`` real steps (the env never ends it)."""
 
 
+#: ``callback(infos)`` with the PettingZoo info dict of each episode's last step
+EpisodeEndCallback = Callable[[Mapping[str, Any]], None]
+
+
+class WinRate:
+    """An episode-end callback that counts the won episodes: a family's ``battle_won`` info (SMAX).
+
+    .. code-block:: python
+
+        wins = WinRate()
+        evaluate_joint(policy, SmaxParallelEnv("3m"), n_eval_episodes=32, episode_end_callback=wins)
+        wins.rate  # the win rate SMAX papers report (None: the env reports no outcome)
+
+    :param key: the info key that is true on the last step of a won episode (in any agent's info).
+    """
+
+    def __init__(self, key: str = "battle_won") -> None:
+        self.key = key
+        self.episodes = 0
+        self.won = 0
+
+    def __call__(self, infos: Mapping[str, Any]) -> None:
+        outcomes = [info[self.key] for info in infos.values() if isinstance(info, Mapping) and self.key in info]
+        if outcomes:
+            self.episodes += 1
+            self.won += bool(any(outcomes))
+
+    @property
+    def rate(self) -> float | None:
+        """Won episodes / episodes with an outcome (``None`` when none had one)."""
+        return self.won / self.episodes if self.episodes else None
+
+
 def play_episodes(
     par_env: Any,
     possible_agents: Sequence[str],
@@ -80,6 +113,7 @@ def play_episodes(
     n_episodes: int,
     seed: int | None = None,
     max_episode_steps: int | None = MAX_EPISODE_STEPS,
+    episode_end_callback: EpisodeEndCallback | None = None,
 ) -> tuple[list[float], list[int]]:
     """Play episodes in a PettingZoo env; the one evaluation loop of joint and decentralized policies.
 
@@ -90,6 +124,7 @@ def play_episodes(
     :param n_episodes: number of episodes; episode ``i`` is reset with ``seed + i``.
     :param seed: base seed (``None``: unseeded).
     :param max_episode_steps: the guard against an episode that never ends (``None``: none).
+    :param episode_end_callback: called with each episode's last info dict (e.g. :class:`WinRate`).
     :return: per-episode team returns and lengths in real steps.
     :raises EpisodeLimitError: when an episode runs past ``max_episode_steps``.
     """
@@ -115,6 +150,8 @@ def play_episodes(
                 )
         returns.append(total)
         lengths.append(length)
+        if episode_end_callback is not None:
+            episode_end_callback(infos)
     return returns, lengths
 
 
@@ -127,6 +164,7 @@ def evaluate_joint(
     return_episode_rewards: bool = False,
     options: SequentialOptions | Mapping[str, Any] | None = None,
     max_episode_steps: int | None = MAX_EPISODE_STEPS,
+    episode_end_callback: EpisodeEndCallback | None = None,
     **option_keywords: Any,
 ) -> tuple[float, float] | tuple[list[float], list[int]]:
     """Team return of a sequentially trained model in the original PettingZoo env.
@@ -146,6 +184,8 @@ def evaluate_joint(
     :param options: the options the model was trained with, when ``env`` is a PettingZoo env
         and ``model`` is not a ``JointPolicy`` (or give them as keywords).
     :param max_episode_steps: the guard against an episode that never ends (``None``: none).
+    :param episode_end_callback: called with each episode's last PettingZoo info dict, in episode
+        order (e.g. :class:`WinRate` for SMAX's win rate).
     :return: ``(mean, std)`` of the team return, or ``(returns, lengths)``.
     :raises EpisodeLimitError: when an episode runs past ``max_episode_steps``.
     """
@@ -160,17 +200,24 @@ def evaluate_joint(
     vec_env = getattr(env, "unwrapped", None)
     if isinstance(env, VecEnv) and isinstance(vec_env, SequentialVecEnv):
         returns, lengths = _batch_episodes(vec_env.batch, policy, n_eval_episodes, deterministic, seed,
-                                           max_episode_steps)  # fmt: skip
+                                           max_episode_steps, episode_end_callback)  # fmt: skip
         env.reset()  # the envs were played: back to the start of a fresh episode, as the vec env expects
     else:
-        returns, lengths = _episodes(env, policy, n_eval_episodes, deterministic, seed, max_episode_steps)
+        returns, lengths = _episodes(env, policy, n_eval_episodes, deterministic, seed, max_episode_steps,
+                                     episode_end_callback)  # fmt: skip
     if return_episode_rewards:
         return returns, lengths
     return float(np.mean(returns)), float(np.std(returns))
 
 
 def _episodes(
-    env: Any, policy: JointPolicy, n: int, deterministic: bool, seed: int | None, max_episode_steps: int | None
+    env: Any,
+    policy: JointPolicy,
+    n: int,
+    deterministic: bool,
+    seed: int | None,
+    max_episode_steps: int | None,
+    episode_end_callback: EpisodeEndCallback | None,
 ) -> tuple[list[float], list[int]]:
     par_env = env.parallel_env if isinstance(env, SequentialEnv) else as_parallel_env(env)
     if tuple(learner_agents(par_env.possible_agents, policy.options)) != policy.possible_agents:
@@ -183,11 +230,18 @@ def _episodes(
         state = par_env.state() if policy.encoder.includes_state else None
         return policy.predict(observations, deterministic, infos=infos, state=state, agents=live)
 
-    return play_episodes(par_env, policy.possible_agents, act, policy.options, n, seed, max_episode_steps)
+    return play_episodes(par_env, policy.possible_agents, act, policy.options, n, seed, max_episode_steps,
+                         episode_end_callback)  # fmt: skip
 
 
 def _batch_episodes(
-    batch: EnvBatch, policy: JointPolicy, n: int, deterministic: bool, seed: int | None, max_episode_steps: int | None
+    batch: EnvBatch,
+    policy: JointPolicy,
+    n: int,
+    deterministic: bool,
+    seed: int | None,
+    max_episode_steps: int | None,
+    episode_end_callback: EpisodeEndCallback | None = None,
 ) -> tuple[list[float], list[int]]:
     """The episodes of :func:`play_episodes`, played by the envs of a batch side by side.
 
@@ -228,4 +282,7 @@ def _batch_episodes(
                     )
         returns += totals[: n - first]
         lengths += steps[: n - first]
+        if episode_end_callback is not None:
+            for result in results[: n - first]:
+                episode_end_callback(result.infos)
     return returns, lengths

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from stable_baselines3 import PPO
 
-from seqmarl import JointPolicy, SequentialEnv, evaluate_joint
+from seqmarl import JointPolicy, SequentialEnv, SequentialOptions, evaluate_joint, make_sequential_vec_env
 from seqmarl.envs import make
 from seqmarl.evaluation import ExactlyScorable, exact_score
 from tests.toy_envs import ToyEnv
@@ -82,3 +82,40 @@ def test_infos_are_copied_so_gymnasiums_checker_passes_on_envs_that_reuse_their_
     pytest.importorskip("mpe2")
     for env_id in ("mpe2/simple_reference_v3", "mpe2/simple_speaker_listener_v4"):
         check_env(SequentialEnv(make(env_id)), skip_render_check=True)
+
+
+class Battle(ToyEnv):
+    """A toy env whose last step says whether the team won: every agent played action 1."""
+
+    def step(self, actions):
+        observations, rewards, terminations, truncations, infos = super().step(actions)
+        if not self.agents:
+            won = all(int(a) == 1 for a in actions.values())
+            infos = {agent: {**info, "battle_won": won} for agent, info in infos.items()}
+        return observations, rewards, terminations, truncations, infos
+
+
+def test_the_win_rate_counts_the_episodes_whose_last_infos_say_won():
+    from seqmarl.evaluation import WinRate, play_episodes
+
+    options = SequentialOptions()
+    for action, expected in ((1, 1.0), (0, 0.0)):
+        wins = WinRate()
+        act = lambda obs, infos, live, a=action: dict.fromkeys(live, a)  # noqa: E731
+        play_episodes(Battle(episode_length=2), ["a0", "a1", "a2"], act, options, 5, seed=0, episode_end_callback=wins)
+        assert (wins.episodes, wins.rate) == (5, expected)
+    silent = WinRate()
+    play_episodes(ToyEnv(), ["a0", "a1", "a2"], lambda obs, infos, live: dict.fromkeys(live, 1), options, 3,
+                  episode_end_callback=silent)  # fmt: skip
+    assert silent.rate is None and silent.episodes == 0  # the env reports no outcome
+
+
+def test_evaluation_passes_each_episodes_last_infos_on_both_paths():
+    from seqmarl.evaluation import WinRate
+
+    model = PPO("MlpPolicy", SequentialEnv(Battle(episode_length=2)), n_steps=16, seed=0, device="cpu")
+    per_env, batched = WinRate(), WinRate()
+    evaluate_joint(model, Battle(episode_length=2), n_eval_episodes=4, seed=0, episode_end_callback=per_env)
+    vec_env = make_sequential_vec_env(lambda: Battle(episode_length=2), n_envs=3, seed=0)
+    evaluate_joint(JointPolicy(model, vec_env), vec_env, n_eval_episodes=4, seed=0, episode_end_callback=batched)
+    assert per_env.episodes == batched.episodes == 4 and per_env.rate == batched.rate

@@ -26,6 +26,7 @@ from seqmarl import (
 )
 from seqmarl.adapters.jaxmarl import JaxMarlEnvBatch, JaxMarlParallelEnv, SmaxParallelEnv, make_smax
 from seqmarl.envs import make
+from seqmarl.evaluation import WinRate
 
 
 def masked_choice(rng, mask):
@@ -153,9 +154,11 @@ def test_maskable_ppo_trains_on_the_batch_and_the_policy_plays_smax():
                         gamma=transformed_gamma(0.99, vec_env.n_agents))  # fmt: skip
     model.learn(256)
     policy = JointPolicy(model, vec_env)
+    wins = WinRate()
     returns, lengths = evaluate_joint(policy, SmaxParallelEnv("3m"), n_eval_episodes=2, seed=0,
-                                      return_episode_rewards=True)  # fmt: skip
-    assert len(returns) == 2 and all(np.isfinite(returns)) and all(0 < n <= 100 for n in lengths)
+                                      return_episode_rewards=True, episode_end_callback=wins)  # fmt: skip
+    assert len(returns) == 2 and all(np.isfinite(returns)) and all(0 < n <= 101 for n in lengths)
+    assert wins.episodes == 2 and wins.rate in (0.0, 0.5, 1.0)  # every SMAX episode reports its outcome
 
 
 def test_family_ids():

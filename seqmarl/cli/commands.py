@@ -168,9 +168,10 @@ def _load_run(args: argparse.Namespace) -> tuple[RunFolder, JointPolicy, dict[st
 
 
 def enjoy(args: argparse.Namespace) -> None:
-    from seqmarl.evaluation import ExactlyScorable, evaluate_joint, exact_score
+    from seqmarl.evaluation import ExactlyScorable, WinRate, evaluate_joint, exact_score
     from seqmarl.zoo.callbacks import EpisodeResults
 
+    wins = WinRate()
     run, policy, env_kwargs = _load_run(args)
     env = make_env(args.env, env_kwargs, wrappers_of(run.read_config()))
     returns, lengths = cast(
@@ -183,6 +184,7 @@ def enjoy(args: argparse.Namespace) -> None:
             seed=args.seed,
             return_episode_rewards=True,
             max_episode_steps=args.max_episode_steps,
+            episode_end_callback=wins,
         ),
     )
     summary: dict[str, Any] = {
@@ -193,6 +195,7 @@ def enjoy(args: argparse.Namespace) -> None:
         "team_return_min": float(min(returns)),
         "team_return_max": float(max(returns)),
         "episode_length_mean": float(sum(lengths) / len(lengths)),
+        **({} if wins.rate is None else {"win_rate": wins.rate}),
     }
     if isinstance(env, ExactlyScorable):
         summary["matrix_score"] = exact_score(policy, env)

@@ -16,7 +16,7 @@ from gymnasium import spaces
 from torch import nn
 
 from seqmarl import checks
-from seqmarl.evaluation import play_episodes
+from seqmarl.evaluation import EpisodeEndCallback, play_episodes
 from seqmarl.files import read_archive, write_archive
 from seqmarl.sequential.encoding import SequentialEncoder
 from seqmarl.sequential.env import SequentialEnv
@@ -281,9 +281,12 @@ class DecentralizedPolicy:
         deterministic: bool = True,
         seed: int | None = None,
         return_episode_rewards: bool = False,
+        episode_end_callback: EpisodeEndCallback | None = None,
     ) -> tuple[float, float] | tuple[list[float], list[int]]:
         """Team return in the original PettingZoo env (like :func:`~seqmarl.evaluate_joint`)."""
-        return evaluate_decentralized(self, env, n_eval_episodes, deterministic, seed, return_episode_rewards)
+        return evaluate_decentralized(
+            self, env, n_eval_episodes, deterministic, seed, return_episode_rewards, episode_end_callback
+        )
 
     def check_env(self, env: Any) -> Any:
         """The PettingZoo env of ``env``, after checking it is the env this policy was made for.
@@ -385,12 +388,14 @@ def evaluate_decentralized(
     deterministic: bool = True,
     seed: int | None = None,
     return_episode_rewards: bool = False,
+    episode_end_callback: EpisodeEndCallback | None = None,
 ) -> tuple[float, float] | tuple[list[float], list[int]]:
     """Team return of a decentralized policy in the original PettingZoo env.
 
     The counterpart of :func:`~seqmarl.evaluate_joint`, with the same episode seeding
     (episode ``i`` is reset with ``seed + i``) and team reward.
 
+    :param episode_end_callback: called with each episode's last info dict (e.g. :class:`~seqmarl.evaluation.WinRate`).
     :return: ``(mean, std)`` of the team return, or ``(returns, lengths)``.
     """
     checks.count("n_eval_episodes", n_eval_episodes)
@@ -399,7 +404,8 @@ def evaluate_decentralized(
     def act(observations: Mapping[str, Any], infos: Mapping[str, Any], live: list[str]) -> dict[str, Any]:
         return policy.predict({a: observations[a] for a in live}, deterministic, infos=infos)
 
-    returns, lengths = play_episodes(par_env, policy.possible_agents, act, policy.options, n_eval_episodes, seed)
+    returns, lengths = play_episodes(par_env, policy.possible_agents, act, policy.options, n_eval_episodes, seed,
+                                     episode_end_callback=episode_end_callback)  # fmt: skip
     if return_episode_rewards:
         return returns, lengths
     return float(np.mean(returns)), float(np.std(returns))

@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -24,7 +24,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 
 from seqmarl.envs import make
 from seqmarl.envs.families import NATIVE_BATCHES, make_family_batch
-from seqmarl.evaluation import ExactlyScorable, evaluate_joint, exact_score
+from seqmarl.evaluation import ExactlyScorable, WinRate, evaluate_joint, exact_score
 from seqmarl.joint import JointPolicy, read_policy_entry
 from seqmarl.sequential.contract import ContractLevel
 from seqmarl.sequential.options import SequentialOptions
@@ -322,7 +322,14 @@ def run_training(
 
     game = env_fn()
     policy = JointPolicy(model, game, config.options)
-    mean, std = (None, None) if interrupted else evaluate_joint(policy, game, n_eval_episodes=eval_episodes, seed=seed)
+    wins = WinRate()
+    mean: float | None = None
+    std: float | None = None
+    if not interrupted:
+        mean, std = cast(
+            "tuple[float, float]",
+            evaluate_joint(policy, game, n_eval_episodes=eval_episodes, seed=seed, episode_end_callback=wins),
+        )
     summary: dict[str, Any] = {
         "algo": algo,
         "env": env_id,
@@ -333,6 +340,7 @@ def run_training(
         "team_return_std": std,
         "eval_episodes": eval_episodes,
         "best_eval_score": evaluation.best_score,
+        **({} if wins.rate is None else {"win_rate": wins.rate}),
         "wall_time_s": round(wall, 2),
         "interrupted": interrupted,
     }
