@@ -53,6 +53,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor
 
 from seqmarl import make_sequential_vec_env, transformed_gamma
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from shared_policy import shared_policy_vec_env
+
 PATHS = ("seq-batched", "seq-dummy", "supersuit")
 #: optional (a'): (a) with the PettingZoo envs stepped in 2 worker processes (MPE only)
 MP_PATH = "seq-batched-2w"
@@ -182,27 +185,8 @@ def build_vec_env(path: str, env_name: str, vmas_native: bool) -> tuple[Any, int
         return make_sequential_vec_env(env_fn, n_envs=n_envs, seed=0, check_env_contract="off"), n_agents
     if path == "seq-dummy":
         return make_sequential_vec_env(env_fn, n_envs=n_envs, seed=0, vec_env_cls=DummyVecEnv), n_agents
-    import supersuit as ss
-    from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
-
-    class SeededSB3VecEnvWrapper(SB3VecEnvWrapper):
-        """SuperSuit's SB3 wrapper lacks ``seed()``, which SB3 calls: pass the seed to the next reset."""
-
-        _next_seed: int | None = None
-
-        def seed(self, seed: int | None = None) -> list[int | None]:
-            self._next_seed = seed
-            return [seed]
-
-        def reset(self, seed: int | None = None, options: dict | None = None) -> Any:
-            seed, self._next_seed = (self._next_seed if seed is None else seed), None
-            observations, self.reset_infos = self.venv.reset(seed=seed)
-            return observations
-
-    vec = ss.concat_vec_envs_v1(
-        ss.pettingzoo_env_to_vec_env_v1(env_fn()), n_envs, num_cpus=0, base_class="stable_baselines3"
-    )
-    return SeededSB3VecEnvWrapper(vec.venv), n_agents
+    # SuperSuit's SB3 wrapper with the seed() that SB3 2.9 calls (benchmarks/shared_policy.py)
+    return shared_policy_vec_env(env_fn, n_envs), n_agents
 
 
 def time_contract_checks() -> list[float]:

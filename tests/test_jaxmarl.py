@@ -169,3 +169,27 @@ def test_family_ids():
         make("smax/3mm")
     with pytest.raises(ValueError, match="SMAX has no map '4z'"):
         make_smax("4z")
+
+
+def test_a_deep_copy_is_independent_and_compiles_nothing():
+    # SuperSuit's vec envs deep-copy their env once per copy
+    import copy
+    import time
+
+    original = SmaxParallelEnv("3m", seed=0)
+    original.reset(seed=3)
+    start = time.perf_counter()
+    twin = copy.deepcopy(original)
+    assert time.perf_counter() - start < 1.0  # no new compilation
+    assert twin._batch._step_fn is original._batch._step_fn
+    first, _ = twin.reset(seed=5)
+    again, infos = original.reset(seed=5)
+    for agent in original.possible_agents:
+        np.testing.assert_array_equal(first[agent], again[agent])
+    rng = np.random.default_rng(0)
+    actions = {a: masked_choice(rng, infos[a]["action_mask"]) for a in original.agents}
+    stepped = twin.step(actions)[0]
+    # stepping the copy leaves the original where it was: the same step from it gives the same result
+    np.testing.assert_allclose(original.step(actions)[0][original.possible_agents[0]],
+                               stepped[original.possible_agents[0]], atol=1e-6)  # fmt: skip
+    assert twin.observation_space("ally_0") is not original.observation_space("ally_0")

@@ -91,3 +91,40 @@ lbf/Foraging-8x8-2p-3f-v3: &epymarl
   ent_coef: 0.01
   marl_gamma: 0.99
 rware/rware-tiny-2ag-v2: *epymarl
+lbf/Foraging-8x8-3p-3f-v3: *epymarl
+
+# mpe2's speaker-listener (2 agents, different spaces and roles). Starting point, not tuned.
+mpe2/simple_speaker_listener_v4:
+  n_timesteps: 200000
+  n_envs: 8
+  n_steps: 128
+  batch_size: 256
+  n_epochs: 5
+  learning_rate: 5.0e-4
+  gae_lambda: 0.95
+  ent_coef: 0.01
+  marl_gamma: 0.99
+
+# VMAS balance (3 agents carry a package on a pole; Box actions), trained on VMAS's own batch.
+# Starting point, not tuned.
+vmas/balance:
+  n_timesteps: 300000
+  n_envs: 16
+  n_steps: 150
+  batch_size: 400
+  n_epochs: 5
+  learning_rate: 3.0e-4
+  gae_lambda: 0.95
+  marl_gamma: 0.99
+
+# MaMuJoCo HalfCheetah, one joint per agent (Box actions; 1,000-step episodes): 256 real steps
+# per copy and update, MuJoCo-style PPO settings. Starting point, not tuned.
+mamujoco/HalfCheetah-6x1:
+  n_timesteps: 600000
+  n_envs: 4
+  n_steps: 1536
+  batch_size: 768
+  n_epochs: 10
+  learning_rate: 3.0e-4
+  gae_lambda: 0.95
+  marl_gamma: 0.99

@@ -32,6 +32,7 @@ environment of its own if the rest needs a newer gymnasium.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from functools import partial
 from typing import Any
@@ -174,6 +175,19 @@ class JaxMarlEnvBatch(EnvBatch):
         self._fill = {
             a: np.zeros((num_envs, *space.shape), space.dtype) for a, space in self.spec.action_spaces.items()
         }
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> JaxMarlEnvBatch:
+        """A copy sharing the JAX env and its compiled functions (pure, so copying compiles nothing).
+
+        SuperSuit's vec envs deep-copy their env once per copy; copied field by field, JaxMARL's
+        wrappers recurse through their ``__getattr__``.
+        """
+        new = copy.copy(self)
+        new._keys = self._keys.copy()  # the state pytree holds immutable JAX arrays: shared
+        new._live = [list(live) for live in self._live]
+        new._fill = {agent: fill.copy() for agent, fill in self._fill.items()}
+        new.spec = copy.deepcopy(self.spec, memo)
+        return new
 
     # ------------------------------------------------------------------ EnvBatch
     def reset(
@@ -371,6 +385,15 @@ class JaxMarlParallelEnv(ParallelEnv):
         if spec.state_space is not None:
             self.state_space = spec.state_space
         self._state: np.ndarray | None = None
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> JaxMarlParallelEnv:
+        """An independent copy that compiles nothing (see :meth:`JaxMarlEnvBatch.__deepcopy__`)."""
+        new = copy.copy(self)
+        new._batch = copy.deepcopy(self._batch, memo)
+        new.agents = list(self.agents)
+        new._observation_spaces = new._batch.spec.observation_spaces
+        new._action_spaces = new._batch.spec.action_spaces
+        return new
 
     @property
     def jax_env(self) -> Any:

@@ -1,0 +1,134 @@
+"""The SB3 user's alternative to seqmarl: one PPO policy shared by all agents, through SuperSuit.
+
+``concat_vec_envs_v1(pettingzoo_env_to_vec_env_v1(env))`` makes every agent of every env copy
+one slot of an SB3 VecEnv; the policy acts for each agent from its own observation (the
+"parameter sharing" baseline of MARL papers). Two pieces SuperSuit 3.11 lacks under SB3 2.9:
+
+- ``seed()``: SB3 calls ``env.seed(seed)`` when a model is built with a seed; SuperSuit's wrapper
+  has none (``'ConcatVecEnv' object has no attribute 'seed'``). :class:`SeededSB3VecEnv` passes it
+  to the next reset instead.
+- action masks: sb3-contrib's MaskablePPO asks the VecEnv for ``env_method("action_masks")``;
+  :class:`SeededSB3VecEnv` answers from each slot's last info (``info["action_mask"]``, the
+  convention of seqmarl's adapters), all-valid where an agent gives none.
+
+Used by ``benchmarks/throughput.py`` (speed) and ``benchmarks/suite.py`` (learning).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+#: SuperSuit wrappers that make agents look alike (one policy needs one observation and action space)
+SYMMETRY_WRAPPERS = ("pad_observations", "pad_action_space", "agent_indicator", "black_death")
+
+
+def homogenize(par_env: Any, wrappers: Sequence[str]) -> Any:
+    """Apply SuperSuit's parallel wrappers named in ``wrappers`` (in :data:`SYMMETRY_WRAPPERS` order).
+
+    - ``pad_observations`` / ``pad_action_space``: agents with different spaces (zero padding);
+    - ``agent_indicator``: append a one-hot agent id, where the agents' roles differ and their
+      observations do not say which agent they are (otherwise the shared policy cannot tell);
+    - ``black_death``: agents that leave keep a slot with zero observations (SuperSuit's vec env
+      needs a constant number of agents).
+    """
+    import supersuit as ss
+
+    unknown = sorted(set(wrappers) - set(SYMMETRY_WRAPPERS))
+    if unknown:
+        raise ValueError(f"Unknown SuperSuit wrappers {unknown}; choose from {list(SYMMETRY_WRAPPERS)}.")
+    factories = {
+        "pad_observations": ss.pad_observations_v0,
+        "pad_action_space": ss.pad_action_space_v0,
+        "agent_indicator": lambda env: ss.agent_indicator_v0(env, type_only=False),
+        "black_death": ss.black_death_v3,
+    }
+    for name in SYMMETRY_WRAPPERS:
+        if name in wrappers:
+            par_env = factories[name](par_env)
+    return par_env
+
+
+def _mask_of(info: Mapping[str, Any], n_actions: int) -> np.ndarray:
+    mask = info.get("action_mask") if isinstance(info, Mapping) else None
+    if mask is None or not np.any(mask):  # a departed agent (black death) may act with anything
+        return np.ones(n_actions, dtype=bool)
+    return np.asarray(mask, dtype=bool)
+
+
+def shared_policy_vec_env(env_fn: Callable[[], Any], n_copies: int, wrappers: Sequence[str] = ()) -> Any:
+    """An SB3 VecEnv of ``n_copies`` envs x their agents (SuperSuit), with ``seed()`` and masks.
+
+    :param env_fn: a new PettingZoo parallel env.
+    :param n_copies: env copies; the VecEnv has ``n_copies * n_agents`` slots.
+    :param wrappers: names of :data:`SYMMETRY_WRAPPERS` to apply first.
+    """
+    import supersuit as ss
+    from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
+
+    class SeededSB3VecEnv(SB3VecEnvWrapper):
+        """SuperSuit's SB3 wrapper with ``seed()`` (for the next reset) and ``action_masks``."""
+
+        _next_seed: int | None = None
+        _infos: list[dict[str, Any]] = []
+
+        def seed(self, seed: int | None = None) -> list[int | None]:
+            self._next_seed = seed
+            return [seed]
+
+        def reset(self, seed: int | None = None, options: dict | None = None) -> Any:
+            seed, self._next_seed = (self._next_seed if seed is None else seed), None
+            observations, self.reset_infos = self.venv.reset(seed=seed)
+            self._infos = list(self.reset_infos) if isinstance(self.reset_infos, list) else [{}] * self.num_envs
+            return observations
+
+        def step_wait(self) -> Any:
+            observations, rewards, dones, infos = super().step_wait()
+            self._infos = list(infos)
+            return observations, rewards, dones, infos
+
+        def action_masks(self) -> np.ndarray:
+            n = int(self.action_space.n)
+            return np.stack([_mask_of(info, n) for info in self._infos])
+
+        def has_attr(self, attr_name: str) -> bool:
+            if attr_name == "action_masks":
+                return isinstance(self.action_space, spaces.Discrete)
+            return bool(super().has_attr(attr_name))
+
+        def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list[Any]:
+            if method_name == "action_masks":
+                masks = self.action_masks()
+                return list(masks if indices is None else masks[indices])
+            return list(super().env_method(method_name, *args, indices=indices, **kwargs))
+
+    par_env = homogenize(env_fn(), wrappers)
+    if not hasattr(par_env.unwrapped, "render_mode"):  # SuperSuit reads it; MaMuJoCo's env has none
+        par_env.unwrapped.render_mode = None
+    vec = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(par_env), n_copies, num_cpus=0,
+                                base_class="stable_baselines3")  # fmt: skip
+    return SeededSB3VecEnv(vec.venv)
+
+
+def shared_policy_act(model: Any, par_env: Any, masked: bool = False) -> Callable[..., dict[str, Any]]:
+    """``act(observations, infos, live) -> actions`` of a shared policy, for ``play_episodes``.
+
+    One batched, greedy forward pass for the live agents of ``par_env`` (a :func:`homogenize` d
+    env, so observations are as in training).
+    """
+
+    def act(observations: Mapping[str, Any], infos: Mapping[str, Any], live: list[str]) -> dict[str, Any]:
+        if not live:
+            return {}
+        batch = np.stack([np.asarray(observations[agent]) for agent in live])
+        kwargs: dict[str, Any] = {"deterministic": True}
+        if masked:
+            n = int(model.action_space.n)
+            kwargs["action_masks"] = np.stack([_mask_of(infos.get(agent, {}), n) for agent in live])
+        actions, _ = model.predict(batch, **kwargs)
+        return {agent: actions[i] for i, agent in enumerate(live)}
+
+    return act

@@ -1,0 +1,461 @@
+"""T-PPO on the tasks MARL papers report, against the SB3 user's shared-policy PPO, at equal real steps.
+
+For each task and seed, every method trains for the same number of **real** env steps (one step
+of the PettingZoo env = one transition of every agent) and is evaluated greedily in the raw env on
+the same evaluation episodes (episode ``i`` reset with ``10_000 + i``):
+
+``tppo``            T-PPO as ``seqmarl train --algo ppo`` builds it (the task's zoo entry), MLP policy
+``tppo-attention``  the same with :class:`~seqmarl.AgentAttentionExtractor`
+``tdqn``            T-DQN (``--algo dqn``), where actions are Discrete
+``shared``          shared-policy PPO on SuperSuit (``benchmarks/shared_policy.py``): the same PPO
+                    settings and network, ``n_steps / n_agents`` per agent slot and the real
+                    discount (so each update sees the same samples and real steps as T-PPO's)
+``noshare``         T-PPO with ``share_actions=False`` (the agents do not see the previous actions)
+``distilled``       the zoo-entry T-PPO distilled into decentralized per-agent policies
+
+MaskablePPO (``ppo_mask``) replaces PPO on tasks with action masks (SMAX), for T-PPO and the shared
+route alike. Team return follows the family's papers (``Task.team_reward``): the mean over agents
+where all agents get the same reward (MPE, VMAS, MaMuJoCo, SMAX), the sum where rewards are
+individual (LBF: normalised, 1 = all food collected; RWARE: deliveries); SMAX also reports the
+win rate.
+
+Every run writes ``<log-folder>/<task>/<method>/<task>_<seed>/`` (``evaluations.npz`` as
+``seqmarl train`` writes it, for ``seqmarl plot``, and ``result.json``); finished runs are skipped,
+so the suite can be split over processes (``--tasks``, ``--methods``) and resumed. ``--report``
+only gathers the runs: table, JSON, one learning-curve figure per task.
+
+    OMP_NUM_THREADS=1 python benchmarks/suite.py --tasks spread lbf-2p --seeds 0 1 2
+    OMP_NUM_THREADS=1 python benchmarks/suite.py --report --out benchmarks/results/suite.json
+
+SMAX needs JaxMARL's own environment (gymnasium < 1.4, see README): run ``--tasks smax-3m smax-2s3z``
+there with ``XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"``.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse
+import json
+import platform
+import sys
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, cast
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from shared_policy import homogenize, shared_policy_act, shared_policy_vec_env
+
+from seqmarl import AgentAttentionExtractor, distill, evaluate_decentralized, evaluate_joint
+from seqmarl.envs.families import NATIVE_BATCHES, make_family_batch
+from seqmarl.evaluation import WinRate, play_episodes
+from seqmarl.joint import JointPolicy
+from seqmarl.sequential.options import SequentialOptions
+from seqmarl.zoo.callbacks import EVALUATIONS_FILE, real_env_steps
+from seqmarl.zoo.experiment import build_model, build_vec_env, make_env, resolve_config
+
+METHODS = ("tppo", "tppo-attention", "tdqn", "shared", "noshare", "distilled")
+EVAL_SEED = 10_000
+
+
+@dataclass(frozen=True)
+class Task:
+    """One benchmark task.
+
+    :param env_id: the seqmarl family id (``seqmarl.envs.make``).
+    :param real_steps: training budget in real env steps (every method).
+    :param team_reward: how the papers of the family add the agents' rewards (``"mean"``/``"sum"``).
+    :param shared_wrappers: SuperSuit wrappers the shared policy needs (``shared_policy.homogenize``).
+    :param eval_episodes: final evaluation episodes; ``curve_points`` evaluations of
+        ``curve_episodes`` episodes make the learning curve.
+    :param env_kwargs: arguments of the env (on top of its zoo entry's).
+    :param masked: the task has action masks: MaskablePPO for T-PPO and the shared route.
+    """
+
+    env_id: str
+    real_steps: int
+    team_reward: str
+    shared_wrappers: tuple[str, ...] = ()
+    eval_episodes: int = 20
+    curve_points: int = 10
+    curve_episodes: int = 5
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    masked: bool = False
+    discrete: bool = True
+    note: str = ""
+
+    @property
+    def algo(self) -> str:
+        return "ppo_mask" if self.masked else "ppo"
+
+
+TASKS: dict[str, Task] = {
+    "spread": Task("mpe2/simple_spread_v3", 100_000, "mean", env_kwargs={"N": 3}),
+    "speaker-listener": Task("mpe2/simple_speaker_listener_v4", 100_000, "mean",
+                             ("pad_observations", "pad_action_space", "agent_indicator"),
+                             note="roles differ: padded spaces + agent id for the shared policy"),
+    "lbf-2p": Task("lbf/Foraging-8x8-2p-3f-v3", 150_000, "sum"),
+    "lbf-3p": Task("lbf/Foraging-8x8-3p-3f-v3", 150_000, "sum"),
+    "rware": Task("rware/rware-tiny-2ag-v2", 150_000, "sum", eval_episodes=5, curve_points=5, curve_episodes=2),
+    "vmas-balance": Task("vmas/balance", 50_000, "mean", discrete=False, eval_episodes=10, curve_points=5,
+                         curve_episodes=3),
+    "smax-3m": Task("smax/3m", 100_000, "mean", ("black_death",), masked=True,
+                    note="dead units keep a zero slot (black_death) for SuperSuit"),
+    "smax-2s3z": Task("smax/2s3z", 100_000, "mean", ("black_death",), masked=True,
+                      note="dead units keep a zero slot (black_death) for SuperSuit"),
+    "mamujoco-halfcheetah": Task("mamujoco/HalfCheetah-6x1", 100_000, "mean",
+                                 ("pad_observations", "agent_indicator"), discrete=False, eval_episodes=5,
+                                 curve_points=5, curve_episodes=2,
+                                 note="observations of different sizes: padded + agent id for the shared policy"),
+}  # fmt: skip
+
+
+class Run:
+    """One (task, method, seed): its folder, its learning curve and its result."""
+
+    def __init__(self, root: Path, task_name: str, method: str, seed: int) -> None:
+        self.task_name, self.task, self.method, self.seed = task_name, TASKS[task_name], method, seed
+        self.path = root / task_name / method / f"{task_name}_{seed}"
+        self.timesteps: list[int] = []
+        self.real_steps: list[int] = []
+        self.results: list[list[float]] = []
+        self.ep_lengths: list[list[int]] = []
+
+    @property
+    def done(self) -> bool:
+        return (self.path / "result.json").is_file()
+
+    def record(self, timesteps: int, real_steps: int, returns: list[float], lengths: list[int]) -> None:
+        self.timesteps.append(int(timesteps))
+        self.real_steps.append(int(real_steps))
+        self.results.append([float(r) for r in returns])
+        self.ep_lengths.append([int(n) for n in lengths])
+
+    def save(self, result: dict[str, Any]) -> None:
+        self.path.mkdir(parents=True, exist_ok=True)
+        if self.timesteps:
+            # one value per evaluation (the mean of its episodes): curve points and the final
+            # evaluation play different numbers of episodes
+            np.savez(self.path / EVALUATIONS_FILE, timesteps=np.array(self.timesteps),
+                     real_steps=np.array(self.real_steps), results=np.array([np.mean(r) for r in self.results]),
+                     ep_lengths=np.array([np.mean(n) for n in self.ep_lengths]))  # fmt: skip
+        # seqmarl plot reads the env id from summary.json; result.json marks the run finished
+        (self.path / "summary.json").write_text(json.dumps({"env": self.task_name, "algo": self.method}))
+        (self.path / "result.json").write_text(json.dumps(result, indent=2))
+
+
+Evaluator = Callable[[int], tuple[list[float], list[int], float | None]]
+
+
+class CurveCallback(BaseCallback):
+    """Evaluates every ``budget / points`` real steps and stops training at the real-step budget."""
+
+    def __init__(self, run: Run, evaluate: Evaluator, real_steps_of: Callable[[BaseCallback], int]) -> None:
+        super().__init__()
+        self.run, self.evaluate, self.real_steps_of = run, evaluate, real_steps_of
+        self.every = max(run.task.real_steps // run.task.curve_points, 1)
+        self.next = 0
+        self.eval_wall = self.eval_cpu = 0.0
+
+    def _on_step(self) -> bool:
+        real = self.real_steps_of(self)
+        if real >= self.next:
+            self.next = real + self.every
+            start, cpu = time.perf_counter(), time.process_time()
+            returns, lengths, _ = self.evaluate(self.run.task.curve_episodes)
+            self.eval_wall += time.perf_counter() - start
+            self.eval_cpu += time.process_time() - cpu
+            self.run.record(self.num_timesteps, real, returns, lengths)
+        return real < self.run.task.real_steps
+
+
+def seqmarl_algo(run: Run) -> tuple[str, dict[str, Any]]:
+    """The algorithm and the ``-params`` overrides of a seqmarl method."""
+    algo = "dqn" if run.method == "tdqn" else run.task.algo
+    overrides: dict[str, Any] = {}
+    if run.method in ("tppo", "noshare"):
+        overrides["policy_kwargs"] = {}  # MLP, whatever extractor the zoo entry names
+    if run.method == "tppo-attention":
+        overrides["policy_kwargs"] = {"features_extractor_class": AgentAttentionExtractor}
+    if run.method == "noshare":
+        overrides["share_actions"] = False
+    return algo, overrides
+
+
+def train_seqmarl(run: Run) -> dict[str, Any]:
+    algo, overrides = seqmarl_algo(run)
+    config, env_kwargs = resolve_config(algo, run.task.env_id, overrides, run.task.env_kwargs)
+    if config.options.team_reward != run.task.team_reward:
+        raise ValueError(f"{run.task.env_id}: the zoo entry trains on the {config.options.team_reward!r} team "
+                         f"reward; the suite reports the {run.task.team_reward!r}: make them agree.")  # fmt: skip
+
+    def env_fn() -> Any:
+        return make_env(run.task.env_id, env_kwargs, config.parallel_wrappers)
+
+    native = None
+    if not config.parallel_wrappers and NATIVE_BATCHES.get(run.task.env_id.partition("/")[0]):
+
+        def native(num_envs: int, batch_seed: int | None) -> Any:
+            return make_family_batch(run.task.env_id, num_envs, batch_seed, **env_kwargs)
+
+    vec_env = build_vec_env(env_fn, config, run.seed, native_batch=native)
+    model = build_model(config, vec_env, run.seed, "cpu", 0)
+    eval_env = env_fn()
+
+    def evaluate(n: int) -> tuple[list[float], list[int], float | None]:
+        wins = WinRate()
+        returns, lengths = cast(tuple[list[float], list[int]], evaluate_joint(
+            JointPolicy(model, eval_env, config.options), eval_env, n_eval_episodes=n, seed=EVAL_SEED,
+            return_episode_rewards=True, episode_end_callback=wins))  # fmt: skip
+        return returns, lengths, wins.rate
+
+    curve = CurveCallback(run, evaluate, real_env_steps)
+    n_agents = len(eval_env.possible_agents)
+    result = timed_learn(model, run.task.real_steps * n_agents, [*config.callbacks, curve])
+    result.update(final_evaluation(run, evaluate, real_env_steps(curve), model.num_timesteps, curve.eval_wall))
+    result.update({"algo": algo, "overrides": {k: str(v) for k, v in overrides.items()}, "n_agents": n_agents})
+    vec_env.close()
+    if run.method in ("tppo", "tppo-attention"):  # the teachers of `distilled`
+        run.path.mkdir(parents=True, exist_ok=True)
+        JointPolicy(model, eval_env, config.options).save(run.path / "model.zip")
+    return result
+
+
+def timed_learn(model: Any, total: int, callbacks: list[BaseCallback]) -> dict[str, Any]:
+    """Train; wall and CPU seconds of training alone (the curve's evaluations taken out)."""
+    curve = next(c for c in callbacks if isinstance(c, CurveCallback))
+    wall, cpu = time.perf_counter(), time.process_time()
+    model.learn(total, callback=callbacks)
+    return {"train_wall_s": time.perf_counter() - wall - curve.eval_wall,
+            "train_cpu_s": time.process_time() - cpu - curve.eval_cpu}  # fmt: skip
+
+
+def final_evaluation(run: Run, evaluate: Evaluator, real: int, timesteps: int, curve_eval_wall: float) -> dict:
+    returns, lengths, win_rate = evaluate(run.task.eval_episodes)
+    run.record(timesteps, real, returns, lengths)
+    return {"real_steps": int(real), "sub_steps": int(timesteps), "return_mean": float(np.mean(returns)),
+            "return_std": float(np.std(returns)), "returns": returns, "win_rate": win_rate,
+            "curve_eval_wall_s": curve_eval_wall}  # fmt: skip
+
+
+def train_shared(run: Run) -> dict[str, Any]:
+    """Shared-policy PPO with T-PPO's settings (the zoo entry's PPO keys, MLP network)."""
+    config, env_kwargs = resolve_config(run.task.algo, run.task.env_id, {"policy_kwargs": {}}, run.task.env_kwargs)
+
+    def env_fn() -> Any:
+        return make_env(run.task.env_id, env_kwargs, config.parallel_wrappers)
+
+    eval_env = homogenize(env_fn(), run.task.shared_wrappers)
+    n_agents = len(eval_env.possible_agents)
+    kwargs = dict(config.model_kwargs)
+    kwargs.pop("rollout_buffer_class", None)
+    kwargs.pop("rollout_buffer_kwargs", None)
+    # n agents per real step: the per-sub-step discount and n_steps of T-PPO, per real step
+    kwargs["gamma"] = float(kwargs.get("gamma", 0.99)) ** n_agents
+    kwargs["n_steps"] = max(int(kwargs.get("n_steps", 2048)) // n_agents, 1)
+    vec_env = shared_policy_vec_env(env_fn, config.n_envs, run.task.shared_wrappers)
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    vec_env = VecMonitor(vec_env)
+    model = config.algo_class(env=vec_env, seed=run.seed, device="cpu", verbose=0, **kwargs)
+    options = SequentialOptions(team_reward=cast(Any, run.task.team_reward))
+    act = shared_policy_act(model, eval_env, masked=run.task.masked)
+
+    def evaluate(n: int) -> tuple[list[float], list[int], float | None]:
+        wins = WinRate()
+        returns, lengths = play_episodes(eval_env, eval_env.possible_agents, act, options, n, EVAL_SEED,
+                                         episode_end_callback=wins)  # fmt: skip
+        return returns, lengths, wins.rate
+
+    def real_steps_of(callback: BaseCallback) -> int:
+        return callback.num_timesteps // n_agents  # every slot steps once per real step
+
+    curve = CurveCallback(run, evaluate, real_steps_of)
+    result = timed_learn(model, run.task.real_steps * n_agents, [*config.callbacks, curve])
+    result.update(final_evaluation(run, evaluate, real_steps_of(curve), model.num_timesteps, curve.eval_wall))
+    result.update({"algo": run.task.algo, "n_agents": n_agents, "n_steps": kwargs["n_steps"],
+                   "gamma": kwargs["gamma"], "wrappers": list(run.task.shared_wrappers)})  # fmt: skip
+    vec_env.close()
+    return result
+
+
+def zoo_method(task: Task) -> str:
+    """The T-PPO method that is the task's shipped zoo entry (MLP, or the attention extractor)."""
+    config, _ = resolve_config(task.algo, task.env_id, None, task.env_kwargs)
+    extractor = (config.model_kwargs.get("policy_kwargs") or {}).get("features_extractor_class")
+    return "tppo-attention" if extractor is AgentAttentionExtractor else "tppo"
+
+
+def distill_tppo(run: Run, root: Path) -> dict[str, Any]:
+    """Behaviour cloning of the zoo-entry T-PPO of the same seed (with the zoo entry's ``distill`` keys)."""
+    teacher_run = Run(root, run.task_name, zoo_method(run.task), run.seed)
+    if not teacher_run.done:
+        raise FileNotFoundError(f"{teacher_run.path}: train the teacher first (--methods {teacher_run.method}).")
+    teacher = json.loads((teacher_run.path / "result.json").read_text())
+    config, env_kwargs = resolve_config(run.task.algo, run.task.env_id, None, run.task.env_kwargs)
+
+    def env_fn() -> Any:
+        return make_env(run.task.env_id, env_kwargs, config.parallel_wrappers)
+
+    policy_in = JointPolicy.load(teacher_run.path / "model.zip", env=env_fn(), device="cpu")
+    settings = {"n_samples": 20_000, **config.distill, "seed": run.seed, "progress_bar": False}
+    wall, cpu = time.perf_counter(), time.process_time()
+    policy = distill(policy_in, env_fn, **settings)
+    distill_wall, distill_cpu = time.perf_counter() - wall, time.process_time() - cpu
+    wins = WinRate()
+    returns, lengths = cast(tuple[list[float], list[int]], evaluate_decentralized(
+        policy, env_fn(), n_eval_episodes=run.task.eval_episodes, seed=EVAL_SEED, return_episode_rewards=True,
+        episode_end_callback=wins))  # fmt: skip
+    run.record(teacher["sub_steps"], teacher["real_steps"], returns, lengths)
+    return {"real_steps": teacher["real_steps"], "return_mean": float(np.mean(returns)),
+            "return_std": float(np.std(returns)), "returns": returns, "win_rate": wins.rate,
+            "distill_wall_s": distill_wall, "distill_cpu_s": distill_cpu, "teacher": teacher_run.method,
+            "agreement": float(getattr(policy.info, "agreement", np.nan)),
+            "teacher_return_mean": teacher["return_mean"],
+            "settings": {k: str(v) for k, v in settings.items()}}  # fmt: skip
+
+
+def random_return(task: Task, episodes: int) -> float:
+    """Mean team return of uniform random (valid) actions: the floor of the normalised gaps."""
+    env = homogenize(make_env(task.env_id, task.env_kwargs), ())
+    rng = np.random.default_rng(0)
+
+    def act(observations: Any, infos: Any, live: list[str]) -> dict[str, Any]:
+        actions = {}
+        for agent in live:
+            space = env.action_space(agent)
+            mask = (infos.get(agent) or {}).get("action_mask")
+            if mask is not None and np.any(mask):
+                actions[agent] = int(rng.choice(np.flatnonzero(mask)))
+            else:
+                space.seed(int(rng.integers(1 << 31)))
+                actions[agent] = space.sample()
+        return actions
+
+    options = SequentialOptions(team_reward=cast(Any, task.team_reward))
+    returns, _ = play_episodes(env, env.possible_agents, act, options, episodes, EVAL_SEED)
+    return float(np.mean(returns))
+
+
+def run_task(root: Path, task_name: str, methods: list[str], seeds: list[int]) -> None:
+    task = TASKS[task_name]
+    for seed in seeds:
+        for method in methods:  # METHODS order: the teachers before `distilled`
+            run = Run(root, task_name, method, seed)
+            if run.done or (method == "tdqn" and (not task.discrete or task.masked)):
+                continue  # DQN needs Discrete actions; SB3's DQN has no action masks
+            if method == "distilled":
+                result = distill_tppo(run, root)
+            elif method == "shared":
+                result = train_shared(run)
+            else:
+                result = train_seqmarl(run)
+            run.save(result)
+            shown = {k: round(v, 3) if isinstance(v, float) else v for k, v in result.items()
+                     if k in ("return_mean", "return_std", "win_rate", "train_wall_s", "real_steps")}  # fmt: skip
+            print(f"{task_name:22} {method:15} seed {seed}: {shown}", flush=True)
+
+
+def pooled_std(a: list[float], b: list[float]) -> float:
+    return float(np.sqrt((np.var(a) + np.var(b)) / 2))
+
+
+def report(root: Path, out: Path, figures: Path) -> dict[str, Any]:
+    """Gather the finished runs: table, JSON, learning curves."""
+    from seqmarl.zoo.plots import plot_learning_curves
+
+    table: dict[str, Any] = {}
+    for task_name, task in TASKS.items():
+        folder = root / task_name
+        if not folder.is_dir():
+            continue
+        rows: dict[str, Any] = {}
+        for method in METHODS:
+            results = [json.loads(p.read_text()) for p in sorted((folder / method).glob("*/result.json"))]
+            if not results:
+                continue
+            finals = [r["return_mean"] for r in results]
+            wins = [r["win_rate"] for r in results if r.get("win_rate") is not None]
+            walls = [r["train_wall_s"] / r["real_steps"] for r in results if "train_wall_s" in r]
+            cpus = [r["train_cpu_s"] for r in results if "train_cpu_s" in r]
+            rows[method] = {"mean": float(np.mean(finals)), "std": float(np.std(finals)), "seeds": len(finals),
+                            "per_seed": finals, "win_rate": float(np.mean(wins)) if wins else None,
+                            "wall_ms_per_real_step": 1e3 * float(np.median(walls)) if walls else None,
+                            "train_cpu_s": float(np.median(cpus)) if cpus else None,
+                            "real_steps": results[0]["real_steps"]}  # fmt: skip
+        entry: dict[str, Any] = {"env_id": task.env_id, "team_reward": task.team_reward, "methods": rows,
+                                 "shared_wrappers": list(task.shared_wrappers), "note": task.note}  # fmt: skip
+        entry["random"] = random_return(task, task.eval_episodes)
+        zoo = entry["zoo_method"] = zoo_method(task)
+        if zoo in rows and "shared" in rows:
+            t, s = rows[zoo], rows["shared"]
+            margin = pooled_std(t["per_seed"], s["per_seed"])
+            entry["tppo_vs_shared"] = ("better" if t["mean"] > s["mean"] + margin
+                                       else "tie" if t["mean"] >= s["mean"] - margin else "worse")  # fmt: skip
+            if t["wall_ms_per_real_step"] and s["wall_ms_per_real_step"]:
+                entry["wall_ratio_tppo_over_shared"] = t["wall_ms_per_real_step"] / s["wall_ms_per_real_step"]
+        if zoo in rows and "distilled" in rows:
+            gap = rows[zoo]["mean"] - rows["distilled"]["mean"]
+            span = rows[zoo]["mean"] - entry["random"]
+            entry["distill_gap"] = gap / span if abs(span) > 1e-9 else None
+        try:
+            figure = plot_learning_curves(folder, out=figures / f"{task_name}.png", title=f"{task_name}: {task.env_id}")
+            entry["figure"] = str(figure)
+        except ValueError as exc:
+            entry["figure"] = f"none: {exc}"
+        table[task_name] = entry
+    print_table(table)
+    meta = {"command": " ".join(["OMP_NUM_THREADS=1", "python", *sys.argv]), "python": platform.python_version(),
+            "machine": platform.machine(), "budgets": {k: v.real_steps for k, v in TASKS.items()}}  # fmt: skip
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"meta": meta, "tasks": table}, indent=2))
+    print(f"wrote {out}")
+    return table
+
+
+def print_table(table: dict[str, Any]) -> None:
+    header = f"{'task':22} {'random':>8} " + " ".join(f"{m:>16}" for m in METHODS) + "  T-PPO vs shared  wall ratio"
+    print(header)
+    for task_name, entry in table.items():
+        cells = []
+        for method in METHODS:
+            row = entry["methods"].get(method)
+            cells.append(f"{row['mean']:>8.3f}±{row['std']:<7.3f}" if row else f"{'-':>16}")
+        ratio = entry.get("wall_ratio_tppo_over_shared")
+        print(f"{task_name:22} {entry['random']:>8.3f} " + " ".join(cells)
+              + f"  {entry.get('tppo_vs_shared', '-'):>15}  {ratio:.2f}" if ratio else "")  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
+    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--scale", type=float, default=1.0, help="multiply every task's real-step budget")
+    parser.add_argument("--log-folder", type=Path, default=Path("logs/suite"))
+    parser.add_argument("--report", action="store_true", help="only gather the finished runs")
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/suite.json"))
+    parser.add_argument("--figures", type=Path, default=Path("benchmarks/results/suite"))
+    args = parser.parse_args()
+    if args.scale != 1.0:
+        for name, task in list(TASKS.items()):
+            TASKS[name] = Task(**{**task.__dict__, "real_steps": max(int(task.real_steps * args.scale), 1)})
+    if args.report:
+        report(args.log_folder, args.out, args.figures)
+        return
+    warnings.filterwarnings("ignore", category=UserWarning)
+    methods = [m for m in METHODS if m in args.methods]
+    for task_name in args.tasks:
+        run_task(args.log_folder, task_name, methods, args.seeds)
+
+
+if __name__ == "__main__":
+    main()
