@@ -29,3 +29,15 @@ def test_sampled_settings_build_a_model(algo):
         if "order" in sampled:
             assert vec_env.get_attr("order")[0] == sampled["order"]
         study.tell(trial, 0.0)
+
+
+@pytest.mark.parametrize("tau", [0.5, 0.9])
+def test_the_sampled_critic_is_the_one_trained_even_over_an_entry_with_an_expectile_critic(tau):
+    # matrix-climbing's entry names the expectile buffer at tau 0.97: a trial's tau must replace it
+    sampler = optuna.samplers.PartialFixedSampler({"critic_tau": tau}, optuna.samplers.RandomSampler(seed=0))
+    trial = optuna.create_study(sampler=sampler).ask()
+    sampled = HYPERPARAMS_SAMPLER["ppo"](trial, 3, 8, {"n_agents": 2, "n_timesteps": 2000})
+    config, env_kwargs = resolve_config("ppo", "matrix-climbing", overrides=sampled)
+    vec_env = build_vec_env(lambda kw=env_kwargs: make("matrix-climbing", **kw), config, seed=0)
+    model = build_model(config, vec_env, seed=0, device="cpu", verbose=0)
+    assert model.rollout_buffer.tau == tau

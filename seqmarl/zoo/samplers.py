@@ -82,10 +82,11 @@ def sample_ppo_params(
         **sample_sequential_params(trial),
     }
     if additional_args.get("optimistic_critic", True):
+        # Set even at 0.5 (PPO's own mean critic, exactly): an entry that already names the
+        # expectile buffer (tau 0.97) would otherwise train the trial that optuna records as 0.5.
         tau = trial.suggest_categorical("critic_tau", [0.5, 0.9, 0.97])
-        if tau != 0.5:  # 0.5 is PPO's own (mean) critic
-            params["rollout_buffer_class"] = "seqmarl.algos.optimistic.ExpectileRolloutBuffer"
-            params["rollout_buffer_kwargs"] = {"tau": tau}
+        params["rollout_buffer_class"] = "seqmarl.algos.optimistic.ExpectileRolloutBuffer"
+        params["rollout_buffer_kwargs"] = {"tau": tau}
     return params
 
 
