@@ -1,6 +1,7 @@
 """The SB3 user's alternative to seqmarl: one PPO policy shared by all agents, through SuperSuit.
 
-``concat_vec_envs_v1(pettingzoo_env_to_vec_env_v1(env))`` makes every agent of every env copy
+``concat_vec_envs_v1(pettingzoo_env_to_vec_env_v1(env))`` (SuperSuit's ``ConcatVecEnv`` of
+``MarkovVectorEnv`` s) makes every agent of every env copy
 one slot of an SB3 VecEnv; the policy acts for each agent from its own observation (the
 "parameter sharing" baseline of MARL papers). Two pieces SuperSuit 3.11 lacks under SB3 2.9:
 
@@ -16,6 +17,7 @@ Used by ``benchmarks/throughput.py`` (speed) and ``benchmarks/suite.py`` (learni
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -66,7 +68,7 @@ def shared_policy_vec_env(env_fn: Callable[[], Any], n_copies: int, wrappers: Se
     :param n_copies: env copies; the VecEnv has ``n_copies * n_agents`` slots.
     :param wrappers: names of :data:`SYMMETRY_WRAPPERS` to apply first.
     """
-    import supersuit as ss
+    from supersuit.vector import ConcatVecEnv, MarkovVectorEnv
     from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
     class SeededSB3VecEnv(SB3VecEnvWrapper):
@@ -108,9 +110,11 @@ def shared_policy_vec_env(env_fn: Callable[[], Any], n_copies: int, wrappers: Se
     par_env = homogenize(env_fn(), wrappers)
     if not hasattr(par_env.unwrapped, "render_mode"):  # SuperSuit reads it; MaMuJoCo's env has none
         par_env.unwrapped.render_mode = None
-    vec = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(par_env), n_copies, num_cpus=0,
-                                base_class="stable_baselines3")  # fmt: skip
-    return SeededSB3VecEnv(vec.venv)
+    # What concat_vec_envs_v1(pettingzoo_env_to_vec_env_v1(env), n, num_cpus=0) builds, with deep
+    # copies where SuperSuit round-trips the env through cloudpickle: JaxMARL's envs do not
+    # unpickle, and their copies share the compiled step (seqmarl.adapters.jaxmarl).
+    vec = ConcatVecEnv([lambda: MarkovVectorEnv(copy.deepcopy(par_env))] * n_copies)
+    return SeededSB3VecEnv(vec)
 
 
 def shared_policy_act(model: Any, par_env: Any, masked: bool = False) -> Callable[..., dict[str, Any]]:
