@@ -182,7 +182,9 @@ class JointPolicy:
         :param deterministic: greedy actions (``True``) or samples of the policy.
         :param infos: the PettingZoo info dict (action masks in infos are honoured).
         :param state: the env's ``state()``, needed when the model observes it.
-        :param agents: the live agents (default: the keys of ``observations``).
+        :param agents: the live agents (default: the keys of ``observations``). Pass
+            ``env.agents`` in envs whose agents leave: PettingZoo's ``step`` also returns the last
+            observation of an agent that just left, which would otherwise get a turn.
         :return: ``{agent: action}`` in each agent's own action space.
         """
         states = None if state is None and not self.encoder.includes_state else [state]

@@ -11,7 +11,7 @@ default:
   ent_coef: 0.0
 
 # The paper's multi-task game (and other cooperative games with risky optima: climbing,
-# penalty-k, 3-agent, heterogeneous action counts). Two pieces, both needed (README, "T-PPO and
+# penalty-k, 3-agent, heterogeneous action counts). Two pieces, both needed (benchmarks/README.md, "T-PPO and
 # risky optima"): an extractor that multiplies the own observation by the previous actions (the
 # later agent learns its answer to each earlier choice separately), and an optimistic critic
 # (the 0.97-expectile of the return, TD(0) advantages) so that an early agent's risky optimal

@@ -1,6 +1,6 @@
 """``SequentialOptions``: how a PettingZoo env is turned into a sequential one, in one typed object.
 
-The five options of the transformation are listed here once. The wrapper, the vec env, the
+The options of the transformation are listed here once. The wrapper, the vec env, the
 joint policy, the distiller, the zoo's YAML entries and saved policies all carry this object
 (or its :meth:`~SequentialOptions.to_dict`), so a policy acts at execution exactly as it was
 trained.
