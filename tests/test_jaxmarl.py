@@ -193,3 +193,19 @@ def test_a_deep_copy_is_independent_and_compiles_nothing():
     np.testing.assert_allclose(original.step(actions)[0][original.possible_agents[0]],
                                stepped[original.possible_agents[0]], atol=1e-6)  # fmt: skip
     assert twin.observation_space("ally_0") is not original.observation_space("ally_0")
+
+
+def test_copies_of_one_id_share_the_env_and_its_compiled_functions():
+    # a vec env or the distiller builds dozens of copies: each must not compile again
+    import time
+
+    first = SmaxParallelEnv("3m", seed=0)
+    first.reset(seed=0)
+    start = time.perf_counter()
+    second = SmaxParallelEnv("3m", seed=1)
+    second.reset(seed=0)
+    assert time.perf_counter() - start < 1.0
+    assert second.jax_env is first.jax_env and second._batch._step_fn is first._batch._step_fn
+    assert SmaxParallelEnv("3m", max_steps=50).jax_env is not first.jax_env  # other arguments, another env
+    # sharing changes no result: the same seed gives the same episode start in both
+    np.testing.assert_array_equal(first.reset(seed=7)[0]["ally_0"], second.reset(seed=7)[0]["ally_0"])

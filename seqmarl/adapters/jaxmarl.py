@@ -60,8 +60,26 @@ def _import_jax() -> tuple[Any, Any]:
     return jax, jnp
 
 
+#: JaxMARL envs built by id and arguments. A JaxMARL env is an immutable description of pure
+#: functions, so every copy of one id can share one env object and, through _COMPILED, its jitted
+#: step and reset: compiling costs seconds per copy, and a vec env or a distiller makes dozens.
+_ENVS: dict[Any, Any] = {}
+#: (env, jitted step, jitted reset) by the rules they were compiled for
+_COMPILED: dict[Any, tuple[Any, Any, Any]] = {}
+
+
+def _cached(key: Any, build: Any) -> Any:
+    try:
+        hash(key)
+    except TypeError:  # unhashable arguments (arrays...): build a fresh env
+        return build()
+    if key not in _ENVS:
+        _ENVS[key] = build()
+    return _ENVS[key]
+
+
 def make_jaxmarl(env_id: str, **env_kwargs: Any) -> Any:
-    """``jaxmarl.make(env_id, **env_kwargs)`` (e.g. ``"MPE_simple_spread_v3"``).
+    """``jaxmarl.make(env_id, **env_kwargs)`` (e.g. ``"MPE_simple_spread_v3"``), one object per id and arguments.
 
     :raises ImportError: naming the extra, when jaxmarl is missing.
     """
@@ -69,7 +87,7 @@ def make_jaxmarl(env_id: str, **env_kwargs: Any) -> Any:
         import jaxmarl
     except ImportError as error:  # pragma: no cover - depends on the environment
         raise ImportError(_INSTALL) from error
-    return jaxmarl.make(env_id, **env_kwargs)
+    return _cached(("make", env_id, tuple(sorted(env_kwargs.items()))), lambda: jaxmarl.make(env_id, **env_kwargs))
 
 
 def make_smax(map_name: str, **env_kwargs: Any) -> Any:
@@ -89,7 +107,12 @@ def make_smax(map_name: str, **env_kwargs: Any) -> Any:
         raise ImportError(_INSTALL) from error
     if map_name not in MAP_NAME_TO_SCENARIO:
         raise ValueError(f"SMAX has no map {map_name!r}; its maps are {sorted(MAP_NAME_TO_SCENARIO)}.")
-    return make_jaxmarl("HeuristicEnemySMAX", scenario=map_name_to_scenario(map_name), **env_kwargs)
+    import jaxmarl
+
+    return _cached(
+        ("smax", map_name, tuple(sorted(env_kwargs.items()))),
+        lambda: jaxmarl.make("HeuristicEnemySMAX", scenario=map_name_to_scenario(map_name), **env_kwargs),
+    )
 
 
 def to_gymnasium(space: Any) -> spaces.Space:
@@ -151,11 +174,16 @@ class JaxMarlEnvBatch(EnvBatch):
         self._keys = np.stack([np.asarray(jax.random.PRNGKey(base + i)) for i in range(num_envs)])
         self._has_masks = _has_avail_actions(self.jax_env)
         rules = (self.jax_env, self.agents, self._has_masks)
-        self._step_fn = jax.jit(partial(_step_copies, *rules, self._battle, self._max_steps))
-        self._reset_fn = jax.jit(partial(_reset_copies, *rules))
+        key = (id(self.jax_env), tuple(self.agents), self._has_masks, self._battle, self._max_steps)
+        compiled = _COMPILED.get(key)
+        if compiled is None or compiled[0] is not self.jax_env:  # shared by batches of one env (see _ENVS)
+            compiled = (self.jax_env, jax.jit(partial(_step_copies, *rules, self._battle, self._max_steps)),
+                        jax.jit(partial(_reset_copies, *rules)))  # fmt: skip
+            _COMPILED[key] = compiled
+        _, self._step_fn, self._reset_fn = compiled
         # a first reset gives the state pytree (and the world state's size); the copies' first
         # reset() draws from the same keys again
-        _, self._state, first = jax.jit(partial(_reset_copies, *rules))(self._keys, np.ones(num_envs, bool), None)
+        _, self._state, first = self._reset_fn(self._keys, np.ones(num_envs, bool), None)
         state_space = None
         if _WORLD_STATE in first["obs"]:
             size = int(np.prod(first["obs"][_WORLD_STATE].shape[1:]))
