@@ -253,7 +253,9 @@ def train_shared(run: Run) -> dict[str, Any]:
     def env_fn() -> Any:
         return make_env(run.task.env_id, env_kwargs, config.parallel_wrappers)
 
-    eval_env = homogenize(env_fn(), run.task.shared_wrappers)
+    # evaluated without black death: it drops the infos of the last step (SMAX's battle_won), and
+    # departed agents do not act in the raw env anyway
+    eval_env = homogenize(env_fn(), [w for w in run.task.shared_wrappers if w != "black_death"])
     n_agents = len(eval_env.possible_agents)
     kwargs = dict(config.model_kwargs)
     kwargs.pop("rollout_buffer_class", None)
