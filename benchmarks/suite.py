@@ -46,10 +46,12 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from tempfile import TemporaryDirectory
 from typing import Any, cast
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecMonitor
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from shared_policy import homogenize, shared_policy_act, shared_policy_vec_env
@@ -59,7 +61,7 @@ from seqmarl.envs.families import NATIVE_BATCHES, make_family_batch
 from seqmarl.evaluation import WinRate, play_episodes
 from seqmarl.joint import JointPolicy
 from seqmarl.sequential.options import SequentialOptions
-from seqmarl.zoo.callbacks import EVALUATIONS_FILE, real_env_steps
+from seqmarl.zoo.callbacks import EVALUATIONS_FILE
 from seqmarl.zoo.experiment import build_model, build_vec_env, make_env, resolve_config
 
 METHODS = ("tppo", "tppo-attention", "tdqn", "shared", "noshare", "distilled")
@@ -190,7 +192,22 @@ def seqmarl_algo(run: Run) -> tuple[str, dict[str, Any]]:
     return algo, overrides
 
 
-def train_seqmarl(run: Run) -> dict[str, Any]:
+@dataclass
+class Trainer:
+    """A method's model and training env, how to evaluate it, and how to count its real steps."""
+
+    model: Any
+    vec_env: Any
+    evaluate: Evaluator
+    real_steps_of: Callable[[Any], int]
+    n_agents: int
+    callbacks: list[BaseCallback]
+    info: dict[str, Any]
+    save: Callable[[Path], None] | None = None
+
+
+def build_seqmarl(run: Run) -> Trainer:
+    """T-PPO / T-DQN as ``seqmarl train`` builds them (the zoo entry, with the method's overrides)."""
     algo, overrides = seqmarl_algo(run)
     config, env_kwargs = resolve_config(algo, run.task.env_id, overrides, run.task.env_kwargs)
     if config.options.team_reward != run.task.team_reward:
@@ -217,36 +234,16 @@ def train_seqmarl(run: Run) -> dict[str, Any]:
             return_episode_rewards=True, episode_end_callback=wins))  # fmt: skip
         return returns, lengths, wins.rate
 
-    curve = CurveCallback(run, evaluate, real_env_steps)
-    n_agents = len(eval_env.possible_agents)
-    result = timed_learn(model, run.task.real_steps * n_agents, [*config.callbacks, curve])
-    result.update(final_evaluation(run, evaluate, real_env_steps(curve), model.num_timesteps, curve.eval_wall))
-    result.update({"algo": algo, "overrides": {k: str(v) for k, v in overrides.items()}, "n_agents": n_agents})
-    vec_env.close()
-    if run.method in ("tppo", "tppo-attention"):  # the teachers of `distilled`
-        run.path.mkdir(parents=True, exist_ok=True)
-        JointPolicy(model, eval_env, config.options).save(run.path / "model.zip")
-    return result
+    def save(path: Path) -> None:
+        JointPolicy(model, eval_env, config.options).save(path)
+
+    info = {"algo": algo, "overrides": {k: str(v) for k, v in overrides.items()}}
+    # real steps summed over the copies (the training env's counter; departures make rounds shorter)
+    return Trainer(model, vec_env, evaluate, lambda _: int(sum(vec_env.get_attr("real_steps"))),
+                   len(eval_env.possible_agents), list(config.callbacks), info, save)  # fmt: skip
 
 
-def timed_learn(model: Any, total: int, callbacks: list[BaseCallback]) -> dict[str, Any]:
-    """Train; wall and CPU seconds of training alone (the curve's evaluations taken out)."""
-    curve = next(c for c in callbacks if isinstance(c, CurveCallback))
-    wall, cpu = time.perf_counter(), time.process_time()
-    model.learn(total, callback=callbacks)
-    return {"train_wall_s": time.perf_counter() - wall - curve.eval_wall,
-            "train_cpu_s": time.process_time() - cpu - curve.eval_cpu}  # fmt: skip
-
-
-def final_evaluation(run: Run, evaluate: Evaluator, real: int, timesteps: int, curve_eval_wall: float) -> dict:
-    returns, lengths, win_rate = evaluate(run.task.eval_episodes)
-    run.record(timesteps, real, returns, lengths)
-    return {"real_steps": int(real), "sub_steps": int(timesteps), "return_mean": float(np.mean(returns)),
-            "return_std": float(np.std(returns)), "returns": returns, "win_rate": win_rate,
-            "curve_eval_wall_s": curve_eval_wall}  # fmt: skip
-
-
-def train_shared(run: Run) -> dict[str, Any]:
+def build_shared(run: Run) -> Trainer:
     """Shared-policy PPO with T-PPO's settings (the zoo entry's PPO keys, MLP network)."""
     config, env_kwargs = resolve_config(run.task.algo, run.task.env_id, {"policy_kwargs": {}}, run.task.env_kwargs)
 
@@ -263,10 +260,7 @@ def train_shared(run: Run) -> dict[str, Any]:
     # n agents per real step: the per-sub-step discount and n_steps of T-PPO, per real step
     kwargs["gamma"] = float(kwargs.get("gamma", 0.99)) ** n_agents
     kwargs["n_steps"] = max(int(kwargs.get("n_steps", 2048)) // n_agents, 1)
-    vec_env = shared_policy_vec_env(env_fn, config.n_envs, run.task.shared_wrappers)
-    from stable_baselines3.common.vec_env import VecMonitor
-
-    vec_env = VecMonitor(vec_env)
+    vec_env = VecMonitor(shared_policy_vec_env(env_fn, config.n_envs, run.task.shared_wrappers))
     model = config.algo_class(env=vec_env, seed=run.seed, device="cpu", verbose=0, **kwargs)
     options = SequentialOptions(team_reward=cast(Any, run.task.team_reward))
     act = shared_policy_act(model, eval_env, masked=run.task.masked)
@@ -277,16 +271,60 @@ def train_shared(run: Run) -> dict[str, Any]:
                                          episode_end_callback=wins)  # fmt: skip
         return returns, lengths, wins.rate
 
-    def real_steps_of(callback: BaseCallback) -> int:
-        return callback.num_timesteps // n_agents  # every slot steps once per real step
+    info = {"algo": run.task.algo, "n_steps": kwargs["n_steps"], "gamma": kwargs["gamma"],
+            "wrappers": list(run.task.shared_wrappers)}  # fmt: skip
+    # every slot steps once per real step
+    return Trainer(model, vec_env, evaluate, lambda _: int(model.num_timesteps) // n_agents, n_agents,
+                   list(config.callbacks), info)  # fmt: skip
 
-    curve = CurveCallback(run, evaluate, real_steps_of)
-    result = timed_learn(model, run.task.real_steps * n_agents, [*config.callbacks, curve])
-    result.update(final_evaluation(run, evaluate, real_steps_of(curve), model.num_timesteps, curve.eval_wall))
-    result.update({"algo": run.task.algo, "n_agents": n_agents, "n_steps": kwargs["n_steps"],
-                   "gamma": kwargs["gamma"], "wrappers": list(run.task.shared_wrappers)})  # fmt: skip
-    vec_env.close()
+
+def train(run: Run, trainer: Trainer) -> dict[str, Any]:
+    """Train to the task's real-step budget, recording the curve; the final greedy evaluation."""
+    curve = CurveCallback(run, trainer.evaluate, trainer.real_steps_of)
+    wall, cpu = time.perf_counter(), time.process_time()
+    trainer.model.learn(run.task.real_steps * trainer.n_agents, callback=[*trainer.callbacks, curve])
+    # training alone: the curve's evaluations taken out
+    result: dict[str, Any] = {"train_wall_s": time.perf_counter() - wall - curve.eval_wall,
+                              "train_cpu_s": time.process_time() - cpu - curve.eval_cpu}  # fmt: skip
+    real, timesteps = trainer.real_steps_of(curve), int(trainer.model.num_timesteps)
+    returns, lengths, win_rate = trainer.evaluate(run.task.eval_episodes)
+    run.record(timesteps, real, returns, lengths)
+    result.update({"real_steps": int(real), "sub_steps": timesteps, "return_mean": float(np.mean(returns)),
+                   "return_std": float(np.std(returns)), "returns": returns, "win_rate": win_rate,
+                   "curve_eval_wall_s": curve.eval_wall, "n_agents": trainer.n_agents, **trainer.info})  # fmt: skip
+    trainer.vec_env.close()
+    if run.method in ("tppo", "tppo-attention") and trainer.save is not None:  # the teachers of `distilled`
+        run.path.mkdir(parents=True, exist_ok=True)
+        trainer.save(run.path / "model.zip")
     return result
+
+
+def timing(task_name: str, repeats: int, rollouts: int) -> dict[str, Any]:
+    """Wall time per real step of T-PPO (the zoo entry) vs the shared route, interleaved, medians.
+
+    Both train ``rollouts`` rollouts per repeat (collection and update) after a warm-up rollout;
+    repeats alternate between the two, so machine load falls on both alike.
+    """
+    with TemporaryDirectory() as tmp:
+        trainers = {m: (build_seqmarl if m != "shared" else build_shared)(Run(Path(tmp), task_name, m, 0))
+                    for m in (zoo_method(TASKS[task_name]), "shared")}  # fmt: skip
+        per_step: dict[str, list[float]] = {m: [] for m in trainers}
+        for trainer in trainers.values():
+            trainer.model.learn(trainer.model.n_steps * trainer.vec_env.num_envs)  # warm-up
+        for _ in range(repeats):
+            for method, trainer in trainers.items():
+                model = trainer.model
+                before = trainer.real_steps_of(None)
+                start = time.perf_counter()
+                model.learn(rollouts * model.n_steps * trainer.vec_env.num_envs, reset_num_timesteps=False)
+                per_step[method].append((time.perf_counter() - start) / (trainer.real_steps_of(None) - before))
+        for trainer in trainers.values():
+            trainer.vec_env.close()
+    medians = {m: float(np.median(v)) for m, v in per_step.items()}
+    zoo = next(m for m in medians if m != "shared")
+    return {"task": task_name, "method": zoo, "ms_per_real_step": {m: 1e3 * v for m, v in medians.items()},
+            "runs_ms": {m: [1e3 * x for x in v] for m, v in per_step.items()},
+            "ratio": medians[zoo] / medians["shared"], "repeats": repeats, "rollouts": rollouts}  # fmt: skip
 
 
 def zoo_method(task: Task) -> str:
@@ -356,10 +394,8 @@ def run_task(root: Path, task_name: str, methods: list[str], seeds: list[int]) -
                 continue  # DQN needs Discrete actions; SB3's DQN has no action masks
             if method == "distilled":
                 result = distill_tppo(run, root)
-            elif method == "shared":
-                result = train_shared(run)
             else:
-                result = train_seqmarl(run)
+                result = train(run, build_shared(run) if method == "shared" else build_seqmarl(run))
             run.save(result)
             shown = {k: round(v, 3) if isinstance(v, float) else v for k, v in result.items()
                      if k in ("return_mean", "return_std", "win_rate", "train_wall_s", "real_steps")}  # fmt: skip
@@ -370,8 +406,9 @@ def pooled_std(a: list[float], b: list[float]) -> float:
     return float(np.sqrt((np.var(a) + np.var(b)) / 2))
 
 
-def report(root: Path, out: Path, figures: Path) -> dict[str, Any]:
-    """Gather the finished runs: table, JSON, learning curves."""
+def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str, Any]:
+    """Gather the finished runs (and the interleaved timings, if measured): table, JSON, learning curves."""
+    timings = json.loads(timing_file.read_text())["tasks"] if timing_file.is_file() else {}
     from seqmarl.zoo.plots import plot_learning_curves
 
     table: dict[str, Any] = {}
@@ -402,8 +439,11 @@ def report(root: Path, out: Path, figures: Path) -> dict[str, Any]:
             margin = pooled_std(t["per_seed"], s["per_seed"])
             entry["tppo_vs_shared"] = ("better" if t["mean"] > s["mean"] + margin
                                        else "tie" if t["mean"] >= s["mean"] - margin else "worse")  # fmt: skip
-            if t["wall_ms_per_real_step"] and s["wall_ms_per_real_step"]:
-                entry["wall_ratio_tppo_over_shared"] = t["wall_ms_per_real_step"] / s["wall_ms_per_real_step"]
+            if t["wall_ms_per_real_step"] and s["wall_ms_per_real_step"]:  # from the training runs: noisy
+                entry["wall_ratio_in_runs"] = t["wall_ms_per_real_step"] / s["wall_ms_per_real_step"]
+        if task_name in timings:  # interleaved, medians: the ratio to report
+            entry["wall_ratio_tppo_over_shared"] = timings[task_name]["ratio"]
+            entry["timing"] = timings[task_name]
         if zoo in rows and "distilled" in rows:
             gap = rows[zoo]["mean"] - rows["distilled"]["mean"]
             span = rows[zoo]["mean"] - entry["random"]
@@ -444,14 +484,34 @@ def main() -> None:
     parser.add_argument("--scale", type=float, default=1.0, help="multiply every task's real-step budget")
     parser.add_argument("--log-folder", type=Path, default=Path("logs/suite"))
     parser.add_argument("--report", action="store_true", help="only gather the finished runs")
+    parser.add_argument(
+        "--timing",
+        action="store_true",
+        help="only time T-PPO vs the shared route per real step (interleaved; writes --timing-out)",
+    )
+    parser.add_argument("--timing-repeats", type=int, default=5)
+    parser.add_argument("--timing-rollouts", type=int, default=2)
+    parser.add_argument(
+        "--timing-out", type=Path, default=None, help="default benchmarks/results/suite_timing.json (read by --report)"
+    )
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/suite.json"))
     parser.add_argument("--figures", type=Path, default=Path("benchmarks/results/suite"))
     args = parser.parse_args()
     if args.scale != 1.0:
         for name, task in list(TASKS.items()):
             TASKS[name] = Task(**{**task.__dict__, "real_steps": max(int(task.real_steps * args.scale), 1)})
+    timing_out = args.timing_out or args.out.with_name(args.out.stem + "_timing.json")
     if args.report:
-        report(args.log_folder, args.out, args.figures)
+        report(args.log_folder, args.out, args.figures, timing_out)
+        return
+    if args.timing:
+        rows = json.loads(timing_out.read_text())["tasks"] if timing_out.is_file() else {}
+        for task_name in args.tasks:
+            rows[task_name] = timing(task_name, args.timing_repeats, args.timing_rollouts)
+            shown = {m: round(v, 3) for m, v in rows[task_name]["ms_per_real_step"].items()}
+            print(f"{task_name:22} ms per real step {shown}  ratio {rows[task_name]['ratio']:.2f}", flush=True)
+            timing_out.write_text(json.dumps({"meta": {"command": " ".join(["OMP_NUM_THREADS=1", "python", *sys.argv])},
+                                              "tasks": rows}, indent=2))  # fmt: skip
         return
     warnings.filterwarnings("ignore", category=UserWarning)
     methods = [m for m in METHODS if m in args.methods]
