@@ -306,8 +306,9 @@ def timing(task_name: str, repeats: int, rollouts: int) -> dict[str, Any]:
     repeats alternate between the two, so machine load falls on both alike.
     """
     with TemporaryDirectory() as tmp:
+        methods = dict.fromkeys(["tppo", zoo_method(TASKS[task_name]), "shared"])  # MLP, the zoo entry's
         trainers = {m: (build_seqmarl if m != "shared" else build_shared)(Run(Path(tmp), task_name, m, 0))
-                    for m in (zoo_method(TASKS[task_name]), "shared")}  # fmt: skip
+                    for m in methods}  # fmt: skip
         per_step: dict[str, list[float]] = {m: [] for m in trainers}
         for trainer in trainers.values():
             trainer.model.learn(trainer.model.n_steps * trainer.vec_env.num_envs)  # warm-up
@@ -321,10 +322,11 @@ def timing(task_name: str, repeats: int, rollouts: int) -> dict[str, Any]:
         for trainer in trainers.values():
             trainer.vec_env.close()
     medians = {m: float(np.median(v)) for m, v in per_step.items()}
-    zoo = next(m for m in medians if m != "shared")
+    zoo = zoo_method(TASKS[task_name])
     return {"task": task_name, "method": zoo, "ms_per_real_step": {m: 1e3 * v for m, v in medians.items()},
             "runs_ms": {m: [1e3 * x for x in v] for m, v in per_step.items()},
-            "ratio": medians[zoo] / medians["shared"], "repeats": repeats, "rollouts": rollouts}  # fmt: skip
+            "ratio": medians[zoo] / medians["shared"], "ratio_mlp": medians["tppo"] / medians["shared"],
+            "repeats": repeats, "rollouts": rollouts}  # fmt: skip
 
 
 def zoo_method(task: Task) -> str:
