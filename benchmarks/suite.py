@@ -8,8 +8,9 @@ the same evaluation episodes (episode ``i`` reset with ``10_000 + i``):
 ``tppo-attention``  the same with :class:`~seqmarl.AgentAttentionExtractor`
 ``tdqn``            T-DQN (``--algo dqn``), where actions are Discrete
 ``shared``          shared-policy PPO on SuperSuit (``benchmarks/shared_policy.py``): the same PPO
-                    settings and network, ``n_steps / n_agents`` per agent slot and the real
-                    discount (so each update sees the same samples and real steps as T-PPO's)
+                    settings and network, ``n_steps / n_agents`` per agent slot (so each update
+                    sees the same samples and real steps as T-PPO's), and the discount and GAE
+                    lambda per real step that T-PPO's per-sub-step values make
 ``noshare``         T-PPO with ``share_actions=False`` (the agents do not see the previous actions)
 ``distilled``       the zoo-entry T-PPO distilled into decentralized per-agent policies
 
@@ -259,6 +260,7 @@ def build_shared(run: Run) -> Trainer:
     kwargs.pop("rollout_buffer_kwargs", None)
     # n agents per real step: the per-sub-step discount and n_steps of T-PPO, per real step
     kwargs["gamma"] = float(kwargs.get("gamma", 0.99)) ** n_agents
+    kwargs["gae_lambda"] = float(kwargs.get("gae_lambda", 0.95)) ** n_agents
     kwargs["n_steps"] = max(int(kwargs.get("n_steps", 2048)) // n_agents, 1)
     vec_env = VecMonitor(shared_policy_vec_env(env_fn, config.n_envs, run.task.shared_wrappers))
     model = config.algo_class(env=vec_env, seed=run.seed, device="cpu", verbose=0, **kwargs)
@@ -272,6 +274,7 @@ def build_shared(run: Run) -> Trainer:
         return returns, lengths, wins.rate
 
     info = {"algo": run.task.algo, "n_steps": kwargs["n_steps"], "gamma": kwargs["gamma"],
+            "gae_lambda": kwargs["gae_lambda"],
             "wrappers": list(run.task.shared_wrappers)}  # fmt: skip
     # every slot steps once per real step
     return Trainer(model, vec_env, evaluate, lambda _: int(model.num_timesteps) // n_agents, n_agents,

@@ -72,6 +72,7 @@ def test_overrides_replace_file_values(tmp_path):
     [
         ("game: {not_a_param: 1}\n", r"does not accept \['not_a_param'\]"),
         ("game: {marl_gamma: 0.9, gamma: 0.9}\n", "not both"),
+        ("game: {marl_gae_lambda: 0.9, gae_lambda: 0.9}\n", "not both"),
         ("game: {learning_rate: lin_abc}\n", "Bad schedule"),
         ("game: {policy_kwargs: {activation_fn: torch.nn.NoSuchThing}}\n", "has no attribute"),
         ("game: {callbacks: [[1, 2]]}\n", "dotted path"),
@@ -88,6 +89,16 @@ def test_unknown_algo_and_missing_file(tmp_path):
     with pytest.raises(ValueError, match="Unknown algorithm"):
         load_config("sac_x", "game")
     with pytest.raises(ValueError, match="No hyperparameter file"):
+        load_config("ppo", "game", config_dir=tmp_path)
+
+
+def test_marl_gae_lambda_is_per_real_step(tmp_path):
+    # SB3's gae_lambda decays once per sub-step: n sub-steps per real step
+    write(tmp_path, "ppo.yml", "game: {marl_gae_lambda: 0.9, marl_gamma: 0.99}\n")
+    config = load_config("ppo", "game", n_agents=3, config_dir=tmp_path)
+    assert config.model_kwargs["gae_lambda"] == pytest.approx(0.9 ** (1 / 3))
+    assert config.model_kwargs["gae_lambda"] ** 3 == pytest.approx(0.9)
+    with pytest.raises(ValueError, match="needs n_agents"):
         load_config("ppo", "game", config_dir=tmp_path)
 
 

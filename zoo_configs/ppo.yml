@@ -52,6 +52,7 @@ mpe2/simple_spread_v3: &simple_spread
   batch_size: 300
   n_epochs: 5
   ent_coef: 0.01
+  marl_gae_lambda: 0.95  # per real step (gae_lambda = 0.95 ** (1/n) per sub-step)
   policy_kwargs:
     features_extractor_class: seqmarl.torch_layers.AgentAttentionExtractor
 
@@ -87,7 +88,7 @@ lbf/Foraging-8x8-2p-3f-v3: &epymarl
   batch_size: 256
   n_epochs: 5
   learning_rate: 5.0e-4
-  gae_lambda: 0.95
+  marl_gae_lambda: 0.95  # per real step (gae_lambda = 0.95 ** (1/n) per sub-step)
   ent_coef: 0.01
   marl_gamma: 0.99
 rware/rware-tiny-2ag-v2: *epymarl
@@ -101,7 +102,7 @@ mpe2/simple_speaker_listener_v4:
   batch_size: 256
   n_epochs: 5
   learning_rate: 5.0e-4
-  gae_lambda: 0.95
+  marl_gae_lambda: 0.95  # per real step (gae_lambda = 0.95 ** (1/n) per sub-step)
   ent_coef: 0.01
   marl_gamma: 0.99
 
@@ -114,7 +115,7 @@ vmas/balance:
   batch_size: 400
   n_epochs: 5
   learning_rate: 3.0e-4
-  gae_lambda: 0.95
+  marl_gae_lambda: 0.95  # per real step (gae_lambda = 0.95 ** (1/n) per sub-step)
   marl_gamma: 0.99
 
 # MaMuJoCo HalfCheetah, one joint per agent (Box actions; 1,000-step episodes): 256 real steps
@@ -126,5 +127,5 @@ mamujoco/HalfCheetah-6x1:
   batch_size: 768
   n_epochs: 10
   learning_rate: 3.0e-4
-  gae_lambda: 0.95
+  marl_gae_lambda: 0.95  # per real step (gae_lambda = 0.95 ** (1/n) per sub-step)
   marl_gamma: 0.99

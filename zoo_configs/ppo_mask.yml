@@ -20,7 +20,7 @@ smax/3m: &smax
   batch_size: 512
   n_epochs: 5
   learning_rate: 5.0e-4
-  gae_lambda: 0.95
+  marl_gae_lambda: 0.95  # per real step (gae_lambda = 0.95 ** (1/n) per sub-step)
   clip_range: 0.2
   ent_coef: 0.01
   marl_gamma: 0.99

@@ -7,6 +7,8 @@ Keys are SB3 constructor arguments, plus:
 ``n_envs``             number of env copies;
 ``env_kwargs``         keyword arguments of the env factory;
 ``marl_gamma``         the multi-agent discount; becomes ``gamma = marl_gamma ** (1/n_agents)``;
+``marl_gae_lambda``    GAE's lambda per real step; becomes ``gae_lambda = marl_gae_lambda ** (1/n_agents)``
+                       (a ``gae_lambda`` is per sub-step: its credit decays n times per real step);
 ``order``, ``team_reward``, ``include_state``, ``observation_mode``, ``share_actions``
                        the :class:`~seqmarl.SequentialOptions` (a callable order or team
                        reward by import path, ``package.module:function``);
@@ -55,7 +57,7 @@ ALGOS: dict[str, type[BaseAlgorithm]] = {
 }
 
 SEQMARL_KEYS = (
-    "n_timesteps", "n_envs", "env_kwargs", "marl_gamma", "callbacks", "parallel_wrappers", "distill",
+    "n_timesteps", "n_envs", "env_kwargs", "marl_gamma", "marl_gae_lambda", "callbacks", "parallel_wrappers", "distill",
     *SequentialOptions.keys(),
 )  # fmt: skip
 
@@ -228,7 +230,7 @@ def load_config(
 
     :param algo: algorithm key of :data:`ALGOS`.
     :param env_id: env id (a key of the YAML file).
-    :param n_agents: number of agents, needed when the entry sets ``marl_gamma``.
+    :param n_agents: number of agents, needed when the entry sets ``marl_gamma`` or ``marl_gae_lambda``.
     :param overrides: keys that replace the file's (as ``-params`` does on the command line).
     :param config_dir: folder of the YAML files (default :func:`default_config_dir`).
     :raises ValueError: for unknown keys or values, naming the key and how to fix it.
@@ -251,6 +253,13 @@ def load_config(
         if n_agents is None:
             raise ValueError("`marl_gamma` needs n_agents to compute gamma ** (1 / n_agents).")
         entry["gamma"] = transformed_gamma(float(entry.pop("marl_gamma")), n_agents)
+    if "marl_gae_lambda" in entry:
+        # GAE's lambda, like the discount, decays once per sub-step: per real step it is lambda ** n
+        if "gae_lambda" in entry:
+            raise ValueError("Set either `marl_gae_lambda` (per real step) or `gae_lambda` (per sub-step), not both.")
+        if n_agents is None:
+            raise ValueError("`marl_gae_lambda` needs n_agents to compute gae_lambda ** (1 / n_agents).")
+        entry["gae_lambda"] = transformed_gamma(float(entry.pop("marl_gae_lambda")), n_agents)
 
     entry.setdefault("policy", "MlpPolicy")
     for key in ("learning_rate", "clip_range", "clip_range_vf"):
