@@ -469,16 +469,15 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
 
 
 def print_table(table: dict[str, Any]) -> None:
-    header = f"{'task':22} {'random':>8} " + " ".join(f"{m:>16}" for m in METHODS) + "  T-PPO vs shared  wall ratio"
-    print(header)
+    print(f"{'task':22} {'random':>8} " + " ".join(f"{m:>16}" for m in METHODS) + "  T-PPO vs shared  wall ratio")
     for task_name, entry in table.items():
         cells = []
         for method in METHODS:
             row = entry["methods"].get(method)
             cells.append(f"{row['mean']:>8.3f}±{row['std']:<7.3f}" if row else f"{'-':>16}")
-        ratio = entry.get("wall_ratio_tppo_over_shared")
-        print(f"{task_name:22} {entry['random']:>8.3f} " + " ".join(cells)
-              + f"  {entry.get('tppo_vs_shared', '-'):>15}  {ratio:.2f}" if ratio else "")  # fmt: skip
+        ratio = entry.get("wall_ratio_tppo_over_shared", entry.get("wall_ratio_in_runs"))
+        tail = f"  {entry.get('tppo_vs_shared', '-'):>15}  " + (f"{ratio:.2f}" if ratio else "-")
+        print(f"{task_name:22} {entry['random']:>8.3f} " + " ".join(cells) + tail)
 
 
 def main() -> None:
