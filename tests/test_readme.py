@@ -11,7 +11,8 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 def test_quickstart_snippets_run(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # the snippet saves a policy in the current folder
     text = README.read_text()
-    quickstart = text[text.index("## Quickstart") : text.index("## What the learner sees")]
+    start = text.index("## Quickstart")
+    quickstart = text[start : text.index("\n## ", start + 1)]
     blocks = re.findall(r"```python\n(.*?)```", quickstart, flags=re.S)
     assert len(blocks) == 2, "the quickstart has a training snippet and an execution snippet"
     code = "\n".join(blocks).replace("model.learn(20_000)", "model.learn(256)")
