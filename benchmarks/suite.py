@@ -64,6 +64,7 @@ from seqmarl.joint import JointPolicy
 from seqmarl.sequential.options import SequentialOptions
 from seqmarl.zoo.callbacks import EVALUATIONS_FILE
 from seqmarl.zoo.experiment import build_model, build_vec_env, make_env, resolve_config
+from seqmarl.zoo.hyperparams import MissingEntryError, load_entry
 
 METHODS = ("tppo", "tppo-attention", "tdqn", "shared", "noshare", "distilled")
 EVAL_SEED = 10_000
@@ -334,9 +335,12 @@ def timing(task_name: str, repeats: int, rollouts: int) -> dict[str, Any]:
 
 def zoo_method(task: Task) -> str:
     """The T-PPO method that is the task's shipped zoo entry (MLP, or the attention extractor)."""
-    config, _ = resolve_config(task.algo, task.env_id, None, task.env_kwargs)
-    extractor = (config.model_kwargs.get("policy_kwargs") or {}).get("features_extractor_class")
-    return "tppo-attention" if extractor is AgentAttentionExtractor else "tppo"
+    try:  # read from the YAML alone: the family's package may not be installed where --report runs
+        entry = load_entry(task.algo, task.env_id)
+    except MissingEntryError:
+        entry = load_entry(task.algo, "default")
+    extractor = str((entry.get("policy_kwargs") or {}).get("features_extractor_class", ""))
+    return "tppo-attention" if extractor.endswith("AgentAttentionExtractor") else "tppo"
 
 
 def distill_tppo(run: Run, root: Path) -> dict[str, Any]:
@@ -390,6 +394,20 @@ def random_return(task: Task, episodes: int) -> float:
     return float(np.mean(returns))
 
 
+def cached_random_return(folder: Path, task: Task) -> float | None:
+    """:func:`random_return`, kept in ``<task folder>/random.json`` (SMAX's is computed in its own environment)."""
+    cache = folder / "random.json"
+    if cache.is_file():
+        return float(json.loads(cache.read_text())["return_mean"])
+    try:
+        value = random_return(task, task.eval_episodes)
+    except (ImportError, ValueError) as exc:  # the family's package is not in this environment
+        print(f"{task.env_id}: no random baseline here ({exc}); run --report where the package is installed")
+        return None
+    cache.write_text(json.dumps({"return_mean": value, "episodes": task.eval_episodes, "seed": EVAL_SEED}))
+    return value
+
+
 def run_task(root: Path, task_name: str, methods: list[str], seeds: list[int]) -> None:
     task = TASKS[task_name]
     for seed in seeds:
@@ -437,7 +455,7 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
                             "real_steps": results[0]["real_steps"]}  # fmt: skip
         entry: dict[str, Any] = {"env_id": task.env_id, "team_reward": task.team_reward, "methods": rows,
                                  "shared_wrappers": list(task.shared_wrappers), "note": task.note}  # fmt: skip
-        entry["random"] = random_return(task, task.eval_episodes)
+        entry["random"] = cached_random_return(folder, task)
         zoo = entry["zoo_method"] = zoo_method(task)
         if zoo in rows and "shared" in rows:
             t, s = rows[zoo], rows["shared"]
@@ -451,8 +469,8 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
             entry["timing"] = timings[task_name]
         if zoo in rows and "distilled" in rows:
             gap = rows[zoo]["mean"] - rows["distilled"]["mean"]
-            span = rows[zoo]["mean"] - entry["random"]
-            entry["distill_gap"] = gap / span if abs(span) > 1e-9 else None
+            span = rows[zoo]["mean"] - (entry["random"] or 0.0)
+            entry["distill_gap"] = gap / span if entry["random"] is not None and abs(span) > 1e-9 else None
         try:
             figure = plot_learning_curves(folder, out=figures / f"{task_name}.png", title=f"{task_name}: {task.env_id}")
             entry["figure"] = str(figure)
@@ -460,12 +478,39 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
             entry["figure"] = f"none: {exc}"
         table[task_name] = entry
     print_table(table)
+    out.with_suffix(".md").write_text(markdown_table(table))
     meta = {"command": " ".join(["OMP_NUM_THREADS=1", "python", *sys.argv]), "python": platform.python_version(),
             "machine": platform.machine(), "budgets": {k: v.real_steps for k, v in TASKS.items()}}  # fmt: skip
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"meta": meta, "tasks": table}, indent=2))
     print(f"wrote {out}")
     return table
+
+
+def markdown_table(table: dict[str, Any]) -> str:
+    """The README's table: mean ± std over seeds (SMAX: win rate too), the verdict, the wall ratio."""
+    names = {"tppo": "T-PPO", "tppo-attention": "T-PPO + attention", "tdqn": "T-DQN", "shared": "shared PPO",
+             "noshare": "no shared actions", "distilled": "distilled T-PPO"}  # fmt: skip
+    lines = ["| task | real steps | random | " + " | ".join(names[m] for m in METHODS)
+             + " | zoo T-PPO vs shared | distilled gap | wall ratio |", "|---" * (len(METHODS) + 6) + "|"]  # fmt: skip
+    for task_name, entry in table.items():
+        cells = []
+        for method in METHODS:
+            row = entry["methods"].get(method)
+            cell = "-" if row is None else f"{row['mean']:.3g} ± {row['std']:.2g}"
+            if row is not None and row["win_rate"] is not None:
+                cell += f" ({100 * row['win_rate']:.0f} % won)"
+            if row is not None and method == entry.get("zoo_method"):
+                cell = f"**{cell}**"
+            cells.append(cell)
+        real = next(iter(entry["methods"].values()))["real_steps"] if entry["methods"] else 0
+        gap = entry.get("distill_gap")
+        ratio = entry.get("wall_ratio_tppo_over_shared", entry.get("wall_ratio_in_runs"))
+        rand = "-" if entry["random"] is None else f"{entry['random']:.3g}"
+        lines.append(f"| {task_name} | {real:,} | {rand} | " + " | ".join(cells)
+                     + f" | {entry.get('tppo_vs_shared', '-')} | " + ("-" if gap is None else f"{100 * gap:.1f} %")
+                     + " | " + ("-" if ratio is None else f"{ratio:.2f}") + " |")  # fmt: skip
+    return "\n".join(lines) + "\n"
 
 
 def print_table(table: dict[str, Any]) -> None:
@@ -477,7 +522,8 @@ def print_table(table: dict[str, Any]) -> None:
             cells.append(f"{row['mean']:>8.3f}±{row['std']:<7.3f}" if row else f"{'-':>16}")
         ratio = entry.get("wall_ratio_tppo_over_shared", entry.get("wall_ratio_in_runs"))
         tail = f"  {entry.get('tppo_vs_shared', '-'):>15}  " + (f"{ratio:.2f}" if ratio else "-")
-        print(f"{task_name:22} {entry['random']:>8.3f} " + " ".join(cells) + tail)
+        rand = "-" if entry["random"] is None else f"{entry['random']:.3f}"
+        print(f"{task_name:22} {rand:>8} " + " ".join(cells) + tail)
 
 
 def main() -> None:
