@@ -55,6 +55,9 @@ mpe2/simple_spread_v3: &simple_spread
   marl_gae_lambda: 0.95  # per real step (gae_lambda = 0.95 ** (1/n) per sub-step)
   policy_kwargs:
     features_extractor_class: seqmarl.torch_layers.AgentAttentionExtractor
+  # seqmarl distill: behaviour cloning plus one DAgger round (the suite measured BC alone, 20,000
+  # samples, 15.7 % below the sequential policy's gain over random at 33,000 real steps)
+  distill: {n_samples: 50000, dagger_iterations: 1}
 
 # mpe2 >= 1.2 names it simple_spread_v4 (the same task and arguments)
 mpe2/simple_spread_v4: *simple_spread
@@ -129,3 +132,4 @@ mamujoco/HalfCheetah-6x1:
   learning_rate: 3.0e-4
   marl_gae_lambda: 0.95  # per real step (gae_lambda = 0.95 ** (1/n) per sub-step)
   marl_gamma: 0.99
+  distill: {n_samples: 50000, dagger_iterations: 1}
