@@ -471,6 +471,16 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
             gap = rows[zoo]["mean"] - rows["distilled"]["mean"]
             span = rows[zoo]["mean"] - (entry["random"] or 0.0)
             entry["distill_gap"] = gap / span if entry["random"] is not None and abs(span) > 1e-9 else None
+            # paired: teacher and student play the same evaluation episodes (same seeds), so the
+            # per-episode differences are free of the episodes' own spread
+            pairs = []
+            for seed_run in sorted((folder / "distilled").glob("*/result.json")):
+                student = json.loads(seed_run.read_text())
+                teacher = folder / zoo / seed_run.parent.name / "result.json"
+                if teacher.is_file():
+                    pairs += list(np.subtract(json.loads(teacher.read_text())["returns"], student["returns"]))
+            if pairs and entry["distill_gap"] is not None:
+                entry["distill_gap_se"] = float(np.std(pairs) / np.sqrt(len(pairs)) / abs(span))
         try:
             figure = plot_learning_curves(folder, out=figures / f"{task_name}.png", title=f"{task_name}: {task.env_id}")
             entry["figure"] = str(figure)
@@ -508,7 +518,8 @@ def markdown_table(table: dict[str, Any]) -> str:
         ratio = entry.get("wall_ratio_tppo_over_shared", entry.get("wall_ratio_in_runs"))
         rand = "-" if entry["random"] is None else f"{entry['random']:.3g}"
         lines.append(f"| {task_name} | {real:,} | {rand} | " + " | ".join(cells)
-                     + f" | {entry.get('tppo_vs_shared', '-')} | " + ("-" if gap is None else f"{100 * gap:.1f} %")
+                     + f" | {entry.get('tppo_vs_shared', '-')} | " + ("-" if gap is None else f"{100 * gap:.1f} %"
+                     + (f" ± {100 * entry['distill_gap_se']:.1f}" if "distill_gap_se" in entry else ""))
                      + " | " + ("-" if ratio is None else f"{ratio:.2f}") + " |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
