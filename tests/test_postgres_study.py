@@ -69,8 +69,12 @@ def test_a_killed_worker_leaves_the_study_intact_and_resumable(tmp_path):
     try:
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline:  # wait for 2 completed trials and one running
-            states = [t.state for t in trials(name)] if _exists(name) else []
-            if states.count(TrialState.COMPLETE) >= 2 and states[-1] == TrialState.RUNNING:
+            listed = trials(name) if _exists(name) else []
+            done = [t for t in listed if t.state == TrialState.COMPLETE]
+            # the running trial must be training (it reported an evaluation), so it has sampled all
+            # its settings: killed while it samples, it holds part of them, which its retry cannot match
+            training = bool(listed) and bool(listed[-1].intermediate_values)
+            if len(done) >= 2 and listed[-1].state == TrialState.RUNNING and training:
                 break
             time.sleep(0.2)
         else:
