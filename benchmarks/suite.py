@@ -482,7 +482,9 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
             if pairs and entry["distill_gap"] is not None:
                 entry["distill_gap_se"] = float(np.std(pairs) / np.sqrt(len(pairs)) / abs(span))
         try:
-            figure = plot_learning_curves(folder, out=figures / f"{task_name}.png", title=f"{task_name}: {task.env_id}")
+            trained = [m for m in METHODS if m != "distilled" and (folder / m).is_dir()]  # distilled: one point
+            figure = plot_learning_curves(folder, out=figures / f"{task_name}.png", algos=trained,
+                                          title=f"{task_name}: {task.env_id}")  # fmt: skip
             entry["figure"] = str(figure)
         except ValueError as exc:
             entry["figure"] = f"none: {exc}"
