@@ -102,6 +102,20 @@ def test_marl_gae_lambda_is_per_real_step(tmp_path):
         load_config("ppo", "game", config_dir=tmp_path)
 
 
+def test_an_override_replaces_either_form_of_gamma_and_lambda(tmp_path):
+    # an optuna trial samples SB3's per-sub-step gae_lambda over entries written per real step
+    write(tmp_path, "ppo.yml", "game: {marl_gae_lambda: 0.9, marl_gamma: 0.99}\n")
+    config = load_config("ppo", "game", n_agents=3, overrides={"gae_lambda": 0.8, "gamma": 0.95},
+                         config_dir=tmp_path)  # fmt: skip
+    assert (config.model_kwargs["gae_lambda"], config.model_kwargs["gamma"]) == (0.8, 0.95)
+    write(tmp_path, "ppo.yml", "game: {gae_lambda: 0.9, gamma: 0.99}\n")
+    config = load_config("ppo", "game", n_agents=2, overrides={"marl_gae_lambda": 0.81}, config_dir=tmp_path)
+    assert config.model_kwargs["gae_lambda"] == pytest.approx(0.9)
+    assert config.model_kwargs["gamma"] == 0.99
+    with pytest.raises(ValueError, match="not both"):  # both forms in the overrides: still a conflict
+        load_config("ppo", "game", n_agents=2, overrides={"gamma": 0.9, "marl_gamma": 0.9}, config_dir=tmp_path)
+
+
 def test_marl_gamma_needs_n_agents(tmp_path):
     write(tmp_path, "ppo.yml", "game: {marl_gamma: 0.9}\n")
     with pytest.raises(ValueError, match="needs n_agents"):

@@ -47,8 +47,11 @@ matrix-climbing:
 mpe2/simple_spread_v3: &simple_spread
   n_timesteps: 900000
   env_kwargs: {N: 3}
-  n_envs: 8
-  n_steps: 150
+  # 16 copies x 75 sub-steps (the same 1,200 samples per update as 8 x 150): T-PPO calls the policy
+  # n times per real step, and more copies per call keep its wall time per real step within ~1.1x of
+  # the shared-policy route's (benchmarks/suite.py --timing: 1.63x with 8 copies and the extractor)
+  n_envs: 16
+  n_steps: 75
   batch_size: 300
   n_epochs: 5
   ent_coef: 0.01
@@ -86,8 +89,10 @@ butterfly/pistonball_v6:
 lbf/Foraging-8x8-2p-3f-v3: &epymarl
   team_reward: sum
   n_timesteps: 1000000
-  n_envs: 8
-  n_steps: 128
+  # 16 copies x 64 sub-steps (1,024 samples per update, as 8 x 128): fewer policy calls per real
+  # step, T-PPO's wall time per real step ~1x the shared route's (1.3x with 8 copies on 3 players)
+  n_envs: 16
+  n_steps: 64
   batch_size: 256
   n_epochs: 5
   learning_rate: 5.0e-4

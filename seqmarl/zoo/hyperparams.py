@@ -219,6 +219,23 @@ def accepted_arguments(cls: type) -> set[str]:
     return names - {"self"}
 
 
+# the multi-agent keys per real step and SB3's per-sub-step keys they become
+_PER_REAL_STEP_KEYS = {"marl_gamma": "gamma", "marl_gae_lambda": "gae_lambda"}
+
+
+def _with_overrides(entry: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """The entry with ``overrides`` replacing its keys; a discount or lambda replaces it in either form.
+
+    ``-params gae_lambda:0.8`` (or an optuna trial's) over an entry with ``marl_gae_lambda`` is the
+    user's lambda, not a conflict; both forms in ``overrides`` still are.
+    """
+    for per_real_step, per_sub_step in _PER_REAL_STEP_KEYS.items():
+        for given, other in ((per_real_step, per_sub_step), (per_sub_step, per_real_step)):
+            if given in overrides and other not in overrides:
+                entry.pop(other, None)
+    return {**entry, **overrides}
+
+
 def load_config(
     algo: str,
     env_id: str,
@@ -235,8 +252,7 @@ def load_config(
     :param config_dir: folder of the YAML files (default :func:`default_config_dir`).
     :raises ValueError: for unknown keys or values, naming the key and how to fix it.
     """
-    entry = load_entry(algo, env_id, config_dir)
-    entry.update(overrides or {})
+    entry = _with_overrides(load_entry(algo, env_id, config_dir), overrides or {})
     raw = copy.deepcopy(entry)
     algo_class = ALGOS[algo]
 
