@@ -8,7 +8,7 @@ import yaml
 from optuna.storages import JournalStorage, RDBStorage
 from optuna.trial import TrialState
 
-from seqmarl.zoo.experiment import UsageError
+from seqmarl.zoo.experiment import UsageError, resolve_config
 from seqmarl.zoo.optimize import SearchSettings, TrialEvalCallback, optimize, resolve_storage
 
 
@@ -50,6 +50,19 @@ def test_study_runs_resumes_and_reports(tmp_path):
     assert best["matrix-climbing"]["n_steps"] == again.best_trial.params["n_steps"]
     capped = optimize(settings(tmp_path, max_total_trials=5, n_trials=10))
     assert len(capped.trials) == 5
+
+
+def test_trials_sample_over_entries_written_per_real_step(tmp_path):
+    # the trials' gae_lambda replaces the entry's marl_gae_lambda (it used to prune every trial as a
+    # conflict), and the best entry is one that -conf loads
+    conf = tmp_path / "ppo.yml"
+    conf.write_text("matrix-climbing: {n_envs: 2, marl_gamma: 0.99, marl_gae_lambda: 0.95}\n")
+    study = optimize(settings(tmp_path, config_dir=conf))
+    assert [t.state for t in study.trials] == [TrialState.COMPLETE] * 2
+    best_file = settings(tmp_path).study_dir / "best_hyperparams.yml"
+    config, _ = resolve_config("ppo", "matrix-climbing", config_dir=best_file)
+    assert config.model_kwargs["gae_lambda"] == study.best_trial.params["gae_lambda"]
+    assert config.model_kwargs["gamma"] == pytest.approx(0.99**0.5)
 
 
 def test_diverging_trials_are_pruned_not_crashes(tmp_path):

@@ -223,7 +223,7 @@ def accepted_arguments(cls: type) -> set[str]:
 _PER_REAL_STEP_KEYS = {"marl_gamma": "gamma", "marl_gae_lambda": "gae_lambda"}
 
 
-def _with_overrides(entry: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+def with_overrides(entry: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
     """The entry with ``overrides`` replacing its keys; a discount or lambda replaces it in either form.
 
     ``-params gae_lambda:0.8`` (or an optuna trial's) over an entry with ``marl_gae_lambda`` is the
@@ -252,7 +252,7 @@ def load_config(
     :param config_dir: folder of the YAML files (default :func:`default_config_dir`).
     :raises ValueError: for unknown keys or values, naming the key and how to fix it.
     """
-    entry = _with_overrides(load_entry(algo, env_id, config_dir), overrides or {})
+    entry = with_overrides(load_entry(algo, env_id, config_dir), overrides or {})
     raw = copy.deepcopy(entry)
     algo_class = ALGOS[algo]
 
