@@ -54,6 +54,27 @@ def homogenize(par_env: Any, wrappers: Sequence[str]) -> Any:
     return par_env
 
 
+def team_reward_env(par_env: Any, team_reward: str) -> Any:
+    """``par_env`` with every agent's reward replaced by the team reward (``"sum"`` or ``"mean"``).
+
+    The common-reward convention of EPyMARL's shared-parameter baselines: each agent learns from
+    what the team earned, not from its own share (which SuperSuit's route passes through as is).
+    """
+    from pettingzoo.utils import BaseParallelWrapper
+
+    if team_reward not in ("sum", "mean"):
+        raise ValueError(f"team_reward must be 'sum' or 'mean', got {team_reward!r}.")
+
+    class TeamReward(BaseParallelWrapper):
+        def step(self, actions: dict[str, Any]) -> Any:
+            observations, rewards, terminations, truncations, infos = super().step(actions)
+            values = [float(r) for r in rewards.values()]
+            team = (sum(values) / len(values) if team_reward == "mean" else sum(values)) if values else 0.0
+            return observations, dict.fromkeys(rewards, team), terminations, truncations, infos
+
+    return TeamReward(par_env)
+
+
 def _mask_of(info: Mapping[str, Any], n_actions: int) -> np.ndarray:
     mask = info.get("action_mask") if isinstance(info, Mapping) else None
     if mask is None or not np.any(mask):  # a departed agent (black death) may act with anything
@@ -61,12 +82,17 @@ def _mask_of(info: Mapping[str, Any], n_actions: int) -> np.ndarray:
     return np.asarray(mask, dtype=bool)
 
 
-def shared_policy_vec_env(env_fn: Callable[[], Any], n_copies: int, wrappers: Sequence[str] = ()) -> Any:
+def shared_policy_vec_env(
+    env_fn: Callable[[], Any], n_copies: int, wrappers: Sequence[str] = (), time_limits: bool = False
+) -> Any:
     """An SB3 VecEnv of ``n_copies`` envs x their agents (SuperSuit), with ``seed()`` and masks.
 
     :param env_fn: a new PettingZoo parallel env.
     :param n_copies: env copies; the VecEnv has ``n_copies * n_agents`` slots.
     :param wrappers: names of :data:`SYMMETRY_WRAPPERS` to apply first.
+    :param time_limits: tell SB3 which dones are truncations (``info["TimeLimit.truncated"]``), so
+        PPO bootstraps there as it does on seqmarl's envs; SuperSuit's wrapper merges truncation
+        into ``done`` without it, so the default route treats a time limit as the end of the task.
     """
     from supersuit.vector import ConcatVecEnv, MarkovVectorEnv
     from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
@@ -88,7 +114,13 @@ def shared_policy_vec_env(env_fn: Callable[[], Any], n_copies: int, wrappers: Se
             return observations
 
         def step_wait(self) -> Any:
-            observations, rewards, dones, infos = super().step_wait()
+            if not time_limits:
+                observations, rewards, dones, infos = super().step_wait()
+            else:  # SuperSuit's own step_wait, keeping which dones were the time limit for SB3
+                observations, rewards, terminations, truncations, infos = self.venv.step_wait()
+                dones = np.logical_or(terminations, truncations)
+                for i in np.flatnonzero(dones):
+                    infos[i]["TimeLimit.truncated"] = bool(truncations[i] and not terminations[i])
             self._infos = list(infos)
             return observations, rewards, dones, infos
 

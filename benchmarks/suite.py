@@ -4,13 +4,18 @@ For each task and seed, every method trains for the same number of **real** env 
 of the PettingZoo env = one transition of every agent) and is evaluated greedily in the raw env on
 the same evaluation episodes (episode ``i`` reset with ``10_000 + i``):
 
-``tppo``            T-PPO as ``seqmarl train --algo ppo`` builds it (the task's zoo entry), MLP policy
+``tppo``            T-PPO as ``seqmarl train --algo ppo`` builds it (the task's zoo entry), no extractor
 ``tppo-attention``  the same with :class:`~seqmarl.AgentAttentionExtractor`
 ``tdqn``            T-DQN (``--algo dqn``), where actions are Discrete
 ``shared``          shared-policy PPO on SuperSuit (``benchmarks/shared_policy.py``): the same PPO
-                    settings and network, ``n_steps / n_agents`` per agent slot (so each update
-                    sees the same samples and real steps as T-PPO's), and the discount and GAE
-                    lambda per real step that T-PPO's per-sub-step values make
+                    settings and network (the entry's, without an extractor), ``n_steps / n_agents``
+                    per agent slot (so each update sees the same samples and real steps as T-PPO's),
+                    and the discount and GAE lambda per real step that T-PPO's per-sub-step values make
+``shared-team``     the same, every agent trained on the team reward (EPyMARL's common reward)
+                    instead of its own: where agents' rewards differ (LBF, RWARE, MPE's local
+                    terms) it tells the credit signal apart from the transformation
+``shared-bootstrap`` the same as ``shared`` with time limits told to SB3 (``TimeLimit.truncated``):
+                    SuperSuit's route ends the value at a time limit, seqmarl's envs bootstrap it
 ``noshare``         T-PPO with ``share_actions=False`` (the agents do not see the previous actions)
 ``distilled``       the zoo-entry T-PPO distilled into decentralized per-agent policies
 
@@ -55,7 +60,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecMonitor
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from shared_policy import homogenize, shared_policy_act, shared_policy_vec_env
+from shared_policy import homogenize, shared_policy_act, shared_policy_vec_env, team_reward_env
 
 from seqmarl import AgentAttentionExtractor, distill, evaluate_decentralized, evaluate_joint
 from seqmarl.envs.families import NATIVE_BATCHES, make_family_batch
@@ -66,7 +71,10 @@ from seqmarl.zoo.callbacks import EVALUATIONS_FILE
 from seqmarl.zoo.experiment import build_model, build_vec_env, make_env, resolve_config
 from seqmarl.zoo.hyperparams import MissingEntryError, load_entry
 
-METHODS = ("tppo", "tppo-attention", "tdqn", "shared", "noshare", "distilled")
+#: ``--conf``: the zoo YAML (a folder of ``<algo>.yml`` or one file, as ``seqmarl train -conf``);
+#: ``None`` is seqmarl's ``zoo_configs``
+CONFIG: Path | None = None
+METHODS = ("tppo", "tppo-attention", "tdqn", "shared", "shared-team", "shared-bootstrap", "noshare", "distilled")
 EVAL_SEED = 10_000
 
 
@@ -102,12 +110,13 @@ class Task:
 
 
 TASKS: dict[str, Task] = {
-    "spread": Task("mpe2/simple_spread_v3", 100_000, "mean", env_kwargs={"N": 3}),
+    # 50 final episodes where the distillation gap is a few % of a small span (20 gave +-4 % of SE)
+    "spread": Task("mpe2/simple_spread_v3", 100_000, "mean", env_kwargs={"N": 3}, eval_episodes=50),
     "speaker-listener": Task("mpe2/simple_speaker_listener_v4", 100_000, "mean",
                              ("pad_observations", "pad_action_space", "agent_indicator"),
                              note="roles differ: padded spaces + agent id for the shared policy"),
-    "lbf-2p": Task("lbf/Foraging-8x8-2p-3f-v3", 150_000, "sum"),
-    "lbf-3p": Task("lbf/Foraging-8x8-3p-3f-v3", 150_000, "sum"),
+    "lbf-2p": Task("lbf/Foraging-8x8-2p-3f-v3", 150_000, "sum", eval_episodes=50),
+    "lbf-3p": Task("lbf/Foraging-8x8-3p-3f-v3", 150_000, "sum", eval_episodes=50),
     "rware": Task("rware/rware-tiny-2ag-v2", 150_000, "sum", eval_episodes=5, curve_points=5, curve_episodes=2),
     "vmas-balance": Task("vmas/balance", 50_000, "mean", discrete=False, eval_episodes=10, curve_points=5,
                          curve_episodes=3),
@@ -181,14 +190,40 @@ class CurveCallback(BaseCallback):
         return real < self.run.task.real_steps
 
 
+EXTRACTOR_KEYS = ("features_extractor_class", "features_extractor_kwargs")
+
+
+def entry_policy_kwargs(algo: str, env_id: str) -> dict[str, Any]:
+    """The zoo entry's ``policy_kwargs`` (of ``default`` where the env has no entry), as written."""
+    try:
+        entry = load_entry(algo, env_id, CONFIG)
+    except MissingEntryError:
+        entry = load_entry(algo, "default", CONFIG)
+    return dict(entry.get("policy_kwargs") or {})
+
+
+def is_attention(policy_kwargs: dict[str, Any]) -> bool:
+    return str(policy_kwargs.get("features_extractor_class", "")).endswith("AgentAttentionExtractor")
+
+
 def seqmarl_algo(run: Run) -> tuple[str, dict[str, Any]]:
-    """The algorithm and the ``-params`` overrides of a seqmarl method."""
+    """The algorithm and the ``-params`` overrides of a seqmarl method.
+
+    ``tppo`` / ``noshare`` keep the entry's network (``net_arch``, ...) without its extractor;
+    ``tppo-attention`` puts :class:`~seqmarl.AgentAttentionExtractor` on it (with the entry's
+    extractor settings where the entry names that extractor).
+    """
     algo = "dqn" if run.method == "tdqn" else run.task.algo
     overrides: dict[str, Any] = {}
-    if run.method in ("tppo", "noshare"):
-        overrides["policy_kwargs"] = {}  # MLP, whatever extractor the zoo entry names
-    if run.method == "tppo-attention":
-        overrides["policy_kwargs"] = {"features_extractor_class": AgentAttentionExtractor}
+    if run.method in ("tppo", "tppo-attention", "noshare"):
+        written = entry_policy_kwargs(algo, run.task.env_id)
+        network = {k: v for k, v in written.items() if k not in EXTRACTOR_KEYS}
+        overrides["policy_kwargs"] = network  # MLP, whatever extractor the zoo entry names
+        if run.method == "tppo-attention":
+            extractor_kwargs = written.get("features_extractor_kwargs") if is_attention(written) else None
+            overrides["policy_kwargs"] = {**network, "features_extractor_class": AgentAttentionExtractor,
+                                          **({"features_extractor_kwargs": extractor_kwargs} if extractor_kwargs
+                                             else {})}  # fmt: skip
     if run.method == "noshare":
         overrides["share_actions"] = False
     return algo, overrides
@@ -211,7 +246,7 @@ class Trainer:
 def build_seqmarl(run: Run) -> Trainer:
     """T-PPO / T-DQN as ``seqmarl train`` builds them (the zoo entry, with the method's overrides)."""
     algo, overrides = seqmarl_algo(run)
-    config, env_kwargs = resolve_config(algo, run.task.env_id, overrides, run.task.env_kwargs)
+    config, env_kwargs = resolve_config(algo, run.task.env_id, overrides, run.task.env_kwargs, CONFIG)
     if config.options.team_reward != run.task.team_reward:
         raise ValueError(f"{run.task.env_id}: the zoo entry trains on the {config.options.team_reward!r} team "
                          f"reward; the suite reports the {run.task.team_reward!r}: make them agree.")  # fmt: skip
@@ -247,10 +282,14 @@ def build_seqmarl(run: Run) -> Trainer:
 
 def build_shared(run: Run) -> Trainer:
     """Shared-policy PPO with T-PPO's settings (the zoo entry's PPO keys, MLP network)."""
-    config, env_kwargs = resolve_config(run.task.algo, run.task.env_id, {"policy_kwargs": {}}, run.task.env_kwargs)
+    written = entry_policy_kwargs(run.task.algo, run.task.env_id)
+    network = {k: v for k, v in written.items() if k not in EXTRACTOR_KEYS}  # the entry's MLP
+    config, env_kwargs = resolve_config(run.task.algo, run.task.env_id, {"policy_kwargs": network},
+                                        run.task.env_kwargs, CONFIG)  # fmt: skip
 
     def env_fn() -> Any:
-        return make_env(run.task.env_id, env_kwargs, config.parallel_wrappers)
+        env = make_env(run.task.env_id, env_kwargs, config.parallel_wrappers)
+        return team_reward_env(env, run.task.team_reward) if run.method == "shared-team" else env
 
     # evaluated without black death: it drops the infos of the last step (SMAX's battle_won), and
     # departed agents do not act in the raw env anyway
@@ -263,7 +302,8 @@ def build_shared(run: Run) -> Trainer:
     kwargs["gamma"] = float(kwargs.get("gamma", 0.99)) ** n_agents
     kwargs["gae_lambda"] = float(kwargs.get("gae_lambda", 0.95)) ** n_agents
     kwargs["n_steps"] = max(int(kwargs.get("n_steps", 2048)) // n_agents, 1)
-    vec_env = VecMonitor(shared_policy_vec_env(env_fn, config.n_envs, run.task.shared_wrappers))
+    vec_env = VecMonitor(shared_policy_vec_env(env_fn, config.n_envs, run.task.shared_wrappers,
+                                               time_limits=run.method == "shared-bootstrap"))  # fmt: skip
     model = config.algo_class(env=vec_env, seed=run.seed, device="cpu", verbose=0, **kwargs)
     options = SequentialOptions(team_reward=cast(Any, run.task.team_reward))
     act = shared_policy_act(model, eval_env, masked=run.task.masked)
@@ -335,12 +375,8 @@ def timing(task_name: str, repeats: int, rollouts: int) -> dict[str, Any]:
 
 def zoo_method(task: Task) -> str:
     """The T-PPO method that is the task's shipped zoo entry (MLP, or the attention extractor)."""
-    try:  # read from the YAML alone: the family's package may not be installed where --report runs
-        entry = load_entry(task.algo, task.env_id)
-    except MissingEntryError:
-        entry = load_entry(task.algo, "default")
-    extractor = str((entry.get("policy_kwargs") or {}).get("features_extractor_class", ""))
-    return "tppo-attention" if extractor.endswith("AgentAttentionExtractor") else "tppo"
+    # read from the YAML alone: the family's package may not be installed where --report runs
+    return "tppo-attention" if is_attention(entry_policy_kwargs(task.algo, task.env_id)) else "tppo"
 
 
 def distill_tppo(run: Run, root: Path) -> dict[str, Any]:
@@ -349,7 +385,7 @@ def distill_tppo(run: Run, root: Path) -> dict[str, Any]:
     if not teacher_run.done:
         raise FileNotFoundError(f"{teacher_run.path}: train the teacher first (--methods {teacher_run.method}).")
     teacher = json.loads((teacher_run.path / "result.json").read_text())
-    config, env_kwargs = resolve_config(run.task.algo, run.task.env_id, None, run.task.env_kwargs)
+    config, env_kwargs = resolve_config(run.task.algo, run.task.env_id, None, run.task.env_kwargs, CONFIG)
 
     def env_fn() -> Any:
         return make_env(run.task.env_id, env_kwargs, config.parallel_wrappers)
@@ -418,7 +454,7 @@ def run_task(root: Path, task_name: str, methods: list[str], seeds: list[int]) -
             if method == "distilled":
                 result = distill_tppo(run, root)
             else:
-                result = train(run, build_shared(run) if method == "shared" else build_seqmarl(run))
+                result = train(run, build_shared(run) if method.startswith("shared") else build_seqmarl(run))
             run.save(result)
             shown = {k: round(v, 3) if isinstance(v, float) else v for k, v in result.items()
                      if k in ("return_mean", "return_std", "win_rate", "train_wall_s", "real_steps")}  # fmt: skip
@@ -432,12 +468,17 @@ def pooled_std(a: list[float], b: list[float]) -> float:
 def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str, Any]:
     """Gather the finished runs (and the interleaved timings, if measured): table, JSON, learning curves."""
     timings = json.loads(timing_file.read_text())["tasks"] if timing_file.is_file() else {}
+    # a task whose runs are not under `root` keeps its entry of the report already in `out` (a task
+    # rerun at another budget, or in another environment, does not erase the others), marked so
+    previous = json.loads(out.read_text())["tasks"] if out.is_file() else {}
     from seqmarl.zoo.plots import plot_learning_curves
 
     table: dict[str, Any] = {}
     for task_name, task in TASKS.items():
         folder = root / task_name
         if not folder.is_dir():
+            if task_name in previous:
+                table[task_name] = {**previous[task_name], "runs": previous[task_name].get("runs", f"kept from {out}")}
             continue
         rows: dict[str, Any] = {}
         for method in METHODS:
@@ -454,7 +495,8 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
                             "train_cpu_s": float(np.median(cpus)) if cpus else None,
                             "real_steps": results[0]["real_steps"]}  # fmt: skip
         entry: dict[str, Any] = {"env_id": task.env_id, "team_reward": task.team_reward, "methods": rows,
-                                 "shared_wrappers": list(task.shared_wrappers), "note": task.note}  # fmt: skip
+                                 "shared_wrappers": list(task.shared_wrappers), "note": task.note,
+                                 "runs": str(folder)}  # fmt: skip
         entry["random"] = cached_random_return(folder, task)
         zoo = entry["zoo_method"] = zoo_method(task)
         if zoo in rows and "shared" in rows:
@@ -492,7 +534,9 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
     print_table(table)
     out.with_suffix(".md").write_text(markdown_table(table))
     meta = {"command": " ".join(["OMP_NUM_THREADS=1", "python", *sys.argv]), "python": platform.python_version(),
-            "machine": platform.machine(), "budgets": {k: v.real_steps for k, v in TASKS.items()}}  # fmt: skip
+            "machine": platform.machine(),
+            "real_steps": {k: next(iter(v["methods"].values()))["real_steps"]
+                           for k, v in table.items() if v["methods"]}}  # fmt: skip
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"meta": meta, "tasks": table}, indent=2))
     print(f"wrote {out}")
@@ -502,7 +546,9 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
 def markdown_table(table: dict[str, Any]) -> str:
     """The README's table: mean ± std over seeds (SMAX: win rate too), the verdict, the wall ratio."""
     names = {"tppo": "T-PPO", "tppo-attention": "T-PPO + attention", "tdqn": "T-DQN", "shared": "shared PPO",
-             "noshare": "no shared actions", "distilled": "distilled T-PPO"}  # fmt: skip
+             "shared-team": "shared PPO, team reward", "shared-bootstrap": "shared PPO, time limits bootstrapped",
+             "noshare": "no shared actions",
+             "distilled": "distilled T-PPO"}  # fmt: skip
     lines = ["| task | real steps | random | " + " | ".join(names[m] for m in METHODS)
              + " | zoo T-PPO vs shared | distilled gap | wall ratio |", "|---" * (len(METHODS) + 6) + "|"]  # fmt: skip
     for task_name, entry in table.items():
@@ -547,6 +593,9 @@ def main() -> None:
     parser.add_argument("--scale", type=float, default=1.0, help="multiply every task's real-step budget")
     parser.add_argument("--log-folder", type=Path, default=Path("logs/suite"))
     parser.add_argument("--report", action="store_true", help="only gather the finished runs")
+    parser.add_argument("--conf", type=Path, default=None,
+                        help="zoo YAML file or folder (as seqmarl train -conf), e.g. an optuna study's "
+                             "best_hyperparams.yml; default: seqmarl's zoo_configs")  # fmt: skip
     parser.add_argument(
         "--timing",
         action="store_true",
@@ -560,6 +609,8 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/suite.json"))
     parser.add_argument("--figures", type=Path, default=Path("benchmarks/results/suite"))
     args = parser.parse_args()
+    global CONFIG
+    CONFIG = args.conf
     if args.scale != 1.0:
         for name, task in list(TASKS.items()):
             TASKS[name] = Task(**{**task.__dict__, "real_steps": max(int(task.real_steps * args.scale), 1)})
