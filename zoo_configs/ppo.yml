@@ -56,8 +56,8 @@ mpe2/simple_spread_v3: &simple_spread
   n_epochs: 5
   ent_coef: 0.01
   marl_gae_lambda: 0.95  # per real step (gae_lambda = 0.95 ** (1/n) per sub-step)
-  policy_kwargs:
-    features_extractor_class: seqmarl.torch_layers.AgentAttentionExtractor
+  # MLP: with these settings AgentAttentionExtractor scored -23.9 +- 0.7 against the MLP's -21.6 +- 0.6
+  # (benchmarks/suite.py, 33,000 real steps, 3 seeds), at 1.3x its wall time
   # seqmarl distill: behaviour cloning plus one DAgger round (the suite measured BC alone, 20,000
   # samples, 15.7 % below the sequential policy's gain over random at 33,000 real steps)
   distill: {n_samples: 50000, dagger_iterations: 1}
