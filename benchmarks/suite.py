@@ -512,7 +512,8 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
         if zoo in rows and "distilled" in rows:
             gap = rows[zoo]["mean"] - rows["distilled"]["mean"]
             span = rows[zoo]["mean"] - (entry["random"] or 0.0)
-            entry["distill_gap"] = gap / span if entry["random"] is not None and abs(span) > 1e-9 else None
+            # normalised by T-PPO's gain over random: undefined where T-PPO is not above random
+            entry["distill_gap"] = gap / span if entry["random"] is not None and span > 1e-9 else None
             # paired: teacher and student play the same evaluation episodes (same seeds), so the
             # per-episode differences are free of the episodes' own spread
             pairs = []
@@ -522,7 +523,7 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
                 if teacher.is_file():
                     pairs += list(np.subtract(json.loads(teacher.read_text())["returns"], student["returns"]))
             if pairs and entry["distill_gap"] is not None:
-                entry["distill_gap_se"] = float(np.std(pairs) / np.sqrt(len(pairs)) / abs(span))
+                entry["distill_gap_se"] = float(np.std(pairs) / np.sqrt(len(pairs)) / span)
         try:
             trained = [m for m in METHODS if m != "distilled" and (folder / m).is_dir()]  # distilled: one point
             figure = plot_learning_curves(folder, out=figures / f"{task_name}.png", algos=trained,
@@ -558,6 +559,8 @@ def markdown_table(table: dict[str, Any]) -> str:
             cell = "-" if row is None else f"{row['mean']:.3g} ± {row['std']:.2g}"
             if row is not None and row["win_rate"] is not None:
                 cell += f" ({100 * row['win_rate']:.0f} % won)"
+            if row is not None and row["seeds"] < 3:  # a std over fewer seeds says little
+                cell += f" ({row['seeds']} seed{'s' if row['seeds'] > 1 else ''})"
             if row is not None and method == entry.get("zoo_method"):
                 cell = f"**{cell}**"
             cells.append(cell)

@@ -58,9 +58,10 @@ mpe2/simple_spread_v3: &simple_spread
   marl_gae_lambda: 0.95  # per real step (gae_lambda = 0.95 ** (1/n) per sub-step)
   # MLP: with these settings AgentAttentionExtractor scored -23.9 +- 0.7 against the MLP's -21.6 +- 0.6
   # (benchmarks/suite.py, 33,000 real steps, 3 seeds), at 1.3x its wall time
-  # seqmarl distill: behaviour cloning plus one DAgger round (the suite measured BC alone, 20,000
-  # samples, 15.7 % below the sequential policy's gain over random at 33,000 real steps)
-  distill: {n_samples: 50000, dagger_iterations: 1}
+  # seqmarl distill: behaviour cloning plus DAgger rounds (the suite, 33,000 real steps: BC alone on
+  # 20,000 samples kept 15.7 % less of the attention teacher's gain over random; one DAgger round
+  # on 50,000 kept 13.2 % +- 5.0 less of the MLP teacher's)
+  distill: {n_samples: 50000, dagger_iterations: 3}
 
 # mpe2 >= 1.2 names it simple_spread_v4 (the same task and arguments)
 mpe2/simple_spread_v4: *simple_spread
