@@ -87,7 +87,7 @@ butterfly/pistonball_v6:
 # Level-based foraging and the robotic warehouse (Gymnasium multi-agent envs through
 # seqmarl.adapters.gymnasium_ma), with EPyMARL's convention: the team reward is the sum of the
 # agents' rewards. Starting points, not tuned.
-lbf/Foraging-8x8-2p-3f-v3: &epymarl
+rware/rware-tiny-2ag-v2: &epymarl
   team_reward: sum
   n_timesteps: 1000000
   # 16 copies x 64 sub-steps (1,024 samples per update, as 8 x 128): fewer policy calls per real
@@ -100,8 +100,40 @@ lbf/Foraging-8x8-2p-3f-v3: &epymarl
   marl_gae_lambda: 0.95  # per real step (gae_lambda = 0.95 ** (1/n) per sub-step)
   ent_coef: 0.01
   marl_gamma: 0.99
-rware/rware-tiny-2ag-v2: *epymarl
 lbf/Foraging-8x8-3p-3f-v3: *epymarl
+
+# LBF 8x8-2p-3f, found with `seqmarl train --algo ppo --env lbf/Foraging-8x8-2p-3f-v3 -optimize
+# --n-trials 24 -n 100000 --eval-episodes 20 --n-evaluations 4 --n-startup-trials 8` (trial 8 of 18,
+# benchmarks/results/tune_lbf-2p/). At 49,504 real steps (3 seeds, benchmarks/suite.py) the entry
+# above scored 0.047 +- 0.004 (shared-policy PPO with its settings 0.077 +- 0.021); this one
+# 0.195 +- 0.018 (shared-policy PPO with its settings 0.076 +- 0.027). The learning-rate and entropy
+# schedules span n_timesteps: keep them together. Its cost: ~4x the CPU per real step of the entry
+# above (10 epochs of batch 64, 256 x 256), and the extractor makes it 1.55x the shared route's wall
+# time per real step (1.04x without it; suite.py --timing).
+lbf/Foraging-8x8-2p-3f-v3:
+  team_reward: sum
+  n_timesteps: 100000  # 50,000 real steps
+  n_envs: 16
+  n_steps: 32
+  batch_size: 64
+  n_epochs: 10
+  learning_rate: lin_5.90483e-4
+  clip_range: 0.1
+  gae_lambda: 0.95  # per sub-step, as the search sampled it
+  vf_coef: 0.5
+  max_grad_norm: 5.0
+  ent_coef: 0.05
+  callbacks:
+    - seqmarl.zoo.callbacks.EntropyScheduleCallback: {start: 0.05, end: 0.0, end_fraction: 1.0}
+  marl_gamma: 0.99
+  order: random
+  policy_kwargs:
+    net_arch: [256, 256]
+    features_extractor_class: seqmarl.torch_layers.AgentAttentionExtractor
+    features_extractor_kwargs: {n_heads: 4, latent_dim: 16}
+  # the search's setting; tau 0.5 is PPO's own critic target (tests/test_optimistic.py)
+  rollout_buffer_class: seqmarl.algos.optimistic.ExpectileRolloutBuffer
+  rollout_buffer_kwargs: {tau: 0.5}
 
 # mpe2's speaker-listener (2 agents, different spaces and roles). Starting point, not tuned.
 mpe2/simple_speaker_listener_v4:
