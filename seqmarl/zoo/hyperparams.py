@@ -229,11 +229,14 @@ def with_overrides(entry: dict[str, Any], overrides: dict[str, Any]) -> dict[str
     ``-params gae_lambda:0.8`` (or an optuna trial's) over an entry with ``marl_gae_lambda`` is the
     user's lambda, not a conflict; both forms in ``overrides`` still are.
     """
-    for per_real_step, per_sub_step in _PER_REAL_STEP_KEYS.items():
-        for given, other in ((per_real_step, per_sub_step), (per_sub_step, per_real_step)):
-            if given in overrides and other not in overrides:
-                entry.pop(other, None)
-    return {**entry, **overrides}
+    replaced = {
+        other
+        for per_real_step, per_sub_step in _PER_REAL_STEP_KEYS.items()
+        for given, other in ((per_real_step, per_sub_step), (per_sub_step, per_real_step))
+        if given in overrides and other not in overrides
+    }
+    # a new dict: the caller's entry (e.g. a cached YAML entry) is left as it was
+    return {**{k: v for k, v in entry.items() if k not in replaced}, **overrides}
 
 
 def load_config(
