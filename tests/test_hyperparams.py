@@ -8,6 +8,7 @@ from seqmarl import SequentialOptions, make_sequential_vec_env
 from seqmarl.envs import make
 from seqmarl.sequential.serialization import import_object
 from seqmarl.zoo import get_hyperparams, load_config
+from seqmarl.zoo.hyperparams import MissingEntryError, load_entry_or_default
 
 
 def write(tmp_path, name, text):
@@ -83,6 +84,15 @@ def test_bad_entries_give_clear_errors(tmp_path, text, match):
     write(tmp_path, "ppo.yml", text)
     with pytest.raises(ValueError, match=match):
         load_config("ppo", "game", n_agents=2, config_dir=tmp_path)
+
+
+def test_an_env_without_entry_reads_the_default_entry(tmp_path):
+    write(tmp_path, "ppo.yml", "default: {n_steps: 64, ent_coef: 0.0}\ngame: {ent_coef: 0.1}\n")
+    assert load_entry_or_default("ppo", "game", tmp_path) == ("game", {"n_steps": 64, "ent_coef": 0.1})
+    assert load_entry_or_default("ppo", "other", tmp_path) == ("default", {"n_steps": 64, "ent_coef": 0.0})
+    write(tmp_path, "ppo.yml", "game: {ent_coef: 0.1}\n")
+    with pytest.raises(MissingEntryError, match="no entry for env 'default'"):
+        load_entry_or_default("ppo", "other", tmp_path)
 
 
 def test_unknown_algo_and_missing_file(tmp_path):

@@ -35,12 +35,11 @@ from seqmarl.zoo.callbacks import PolicyCheckpointCallback, TeamEvalCallback
 from seqmarl.zoo.errors import UsageError
 from seqmarl.zoo.hyperparams import (
     ExperimentConfig,
-    MissingEntryError,
     config_file,
     imported_with_kwargs,
     inject_layout,
     load_config,
-    load_entry,
+    load_entry_or_default,
 )
 from seqmarl.zoo.interrupt import Interruption
 from seqmarl.zoo.run_folder import RunFolder, write_text
@@ -100,11 +99,7 @@ def resolve_config(
     :raises UsageError: for an unknown algorithm, env, key or value.
     """
     try:
-        try:
-            entry_key, entry = env_id, load_entry(algo, env_id, config_dir)
-        except MissingEntryError:
-            # No entry for this env id: the file's `default` entry, as rl-zoo falls back to it.
-            entry_key, entry = "default", load_entry(algo, "default", config_dir)
+        entry_key, entry = load_entry_or_default(algo, env_id, config_dir)
         merged_env_kwargs = {
             **(entry.get("env_kwargs") or {}),
             **(overrides or {}).get("env_kwargs", {}),

@@ -206,6 +206,17 @@ def load_entry(algo: str, env_id: str, config_dir: str | Path | None = None) -> 
     return entry
 
 
+def load_entry_or_default(algo: str, env_id: str, config_dir: str | Path | None = None) -> tuple[str, dict[str, Any]]:
+    """:func:`load_entry` of ``env_id``, or of ``default`` where the file has no entry for it (as rl-zoo).
+
+    :return: the key that was read (``env_id`` or ``"default"``) and the merged entry.
+    """
+    try:
+        return env_id, load_entry(algo, env_id, config_dir)
+    except MissingEntryError:
+        return "default", load_entry(algo, "default", config_dir)
+
+
 def accepted_arguments(cls: type) -> set[str]:
     """Constructor argument names of ``cls``, following ``**kwargs`` up the MRO (thin subclasses)."""
     names: set[str] = set()

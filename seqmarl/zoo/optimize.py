@@ -42,7 +42,7 @@ from optuna.trial import TrialState
 
 from seqmarl.zoo.callbacks import TeamEvalCallback
 from seqmarl.zoo.experiment import UsageError, make_env, resolve_config, run_training
-from seqmarl.zoo.hyperparams import MissingEntryError, load_entry, with_overrides
+from seqmarl.zoo.hyperparams import load_entry_or_default, with_overrides
 from seqmarl.zoo.run_folder import safe_env_name
 from seqmarl.zoo.samplers import HYPERPARAMS_SAMPLER
 
@@ -338,10 +338,7 @@ def _finished(study: optuna.Study) -> int:
 
 def best_hyperparams(study: optuna.Study, settings: SearchSettings) -> dict[str, Any]:
     """The best trial's YAML entry: the searched entry with the trial's settings, as ``-conf`` reads it."""
-    try:
-        entry = load_entry(settings.algo, settings.env_id, settings.config_dir)
-    except MissingEntryError:
-        entry = load_entry(settings.algo, "default", settings.config_dir)
+    _, entry = load_entry_or_default(settings.algo, settings.env_id, settings.config_dir)
     # as load_config merges them: a trial's gae_lambda replaces the entry's marl_gae_lambda
     entry = with_overrides(entry, study.best_trial.user_attrs.get("hyperparams", {}))
     if settings.n_timesteps:
