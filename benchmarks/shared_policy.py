@@ -149,18 +149,20 @@ def shared_policy_vec_env(
     return SeededSB3VecEnv(vec)
 
 
-def shared_policy_act(model: Any, par_env: Any, masked: bool = False) -> Callable[..., dict[str, Any]]:
+def shared_policy_act(
+    model: Any, par_env: Any, masked: bool = False, deterministic: bool = True
+) -> Callable[..., dict[str, Any]]:
     """``act(observations, infos, live) -> actions`` of a shared policy, for ``play_episodes``.
 
-    One batched, greedy forward pass for the live agents of ``par_env`` (a :func:`homogenize` d
-    env, so observations are as in training).
+    One batched forward pass for the live agents of ``par_env`` (a :func:`homogenize` d env, so
+    observations are as in training): greedy, or sampled with ``deterministic=False``.
     """
 
     def act(observations: Mapping[str, Any], infos: Mapping[str, Any], live: list[str]) -> dict[str, Any]:
         if not live:
             return {}
         batch = np.stack([np.asarray(observations[agent]) for agent in live])
-        kwargs: dict[str, Any] = {"deterministic": True}
+        kwargs: dict[str, Any] = {"deterministic": deterministic}
         if masked:
             n = int(model.action_space.n)
             kwargs["action_masks"] = np.stack([_mask_of(infos.get(agent, {}), n) for agent in live])

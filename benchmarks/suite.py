@@ -1,8 +1,11 @@
 """T-PPO on the tasks MARL papers report, against the SB3 user's shared-policy PPO, at equal real steps.
 
 For each task and seed, every method trains for the same number of **real** env steps (one step
-of the PettingZoo env = one transition of every agent) and is evaluated greedily in the raw env on
-the same evaluation episodes (episode ``i`` reset with ``10_000 + i``):
+of the PettingZoo env = one transition of every agent) and is evaluated in the raw env on the
+same evaluation episodes (episode ``i`` reset with ``10_000 + i``), greedily and with sampled
+actions (torch seeded): the table reports the task's ``Task.eval_policy`` (greedy, except LBF and
+RWARE, where EPyMARL's actor-critic results sample at test time and where greedy policies of
+these budgets deadlock below random), with the other mode shown beside it:
 
 ``tppo``            T-PPO as ``seqmarl train --algo ppo`` builds it (the task's zoo entry), no extractor
 ``tppo-attention``  the same with :class:`~seqmarl.AgentAttentionExtractor`
@@ -56,6 +59,7 @@ from tempfile import TemporaryDirectory
 from typing import Any, cast
 
 import numpy as np
+import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecMonitor
 
@@ -69,7 +73,7 @@ from seqmarl.joint import JointPolicy
 from seqmarl.sequential.options import SequentialOptions
 from seqmarl.zoo.callbacks import EVALUATIONS_FILE
 from seqmarl.zoo.experiment import build_model, build_vec_env, make_env, resolve_config
-from seqmarl.zoo.hyperparams import MissingEntryError, load_entry
+from seqmarl.zoo.hyperparams import load_entry_or_default
 
 #: ``--conf``: the zoo YAML (a folder of ``<algo>.yml`` or one file, as ``seqmarl train -conf``);
 #: ``None`` is seqmarl's ``zoo_configs``
@@ -90,6 +94,8 @@ class Task:
         ``curve_episodes`` episodes make the learning curve.
     :param env_kwargs: arguments of the env (on top of its zoo entry's).
     :param masked: the task has action masks: MaskablePPO for T-PPO and the shared route.
+    :param eval_policy: the evaluation the table reports, ``"greedy"`` or ``"stochastic"`` (sampled
+        actions); both are measured.
     """
 
     env_id: str
@@ -103,6 +109,7 @@ class Task:
     masked: bool = False
     discrete: bool = True
     note: str = ""
+    eval_policy: str = "greedy"
 
     @property
     def algo(self) -> str:
@@ -115,9 +122,12 @@ TASKS: dict[str, Task] = {
     "speaker-listener": Task("mpe2/simple_speaker_listener_v4", 100_000, "mean",
                              ("pad_observations", "pad_action_space", "agent_indicator"),
                              note="roles differ: padded spaces + agent id for the shared policy"),
-    "lbf-2p": Task("lbf/Foraging-8x8-2p-3f-v3", 150_000, "sum", eval_episodes=50),
-    "lbf-3p": Task("lbf/Foraging-8x8-3p-3f-v3", 150_000, "sum", eval_episodes=50),
-    "rware": Task("rware/rware-tiny-2ag-v2", 150_000, "sum", eval_episodes=5, curve_points=5, curve_episodes=2),
+    # EPyMARL's actor-critic methods sample their actions at test time (its `soft_policies` selector);
+    # greedy PPO policies at these budgets repeat a failing action and score below random on LBF
+    "lbf-2p": Task("lbf/Foraging-8x8-2p-3f-v3", 150_000, "sum", eval_episodes=50, eval_policy="stochastic"),
+    "lbf-3p": Task("lbf/Foraging-8x8-3p-3f-v3", 150_000, "sum", eval_episodes=50, eval_policy="stochastic"),
+    "rware": Task("rware/rware-tiny-2ag-v2", 150_000, "sum", eval_episodes=5, curve_points=5, curve_episodes=2,
+                  eval_policy="stochastic"),
     "vmas-balance": Task("vmas/balance", 50_000, "mean", discrete=False, eval_episodes=10, curve_points=5,
                          curve_episodes=3),
     "smax-3m": Task("smax/3m", 100_000, "mean", ("black_death",), masked=True,
@@ -125,7 +135,7 @@ TASKS: dict[str, Task] = {
     "smax-2s3z": Task("smax/2s3z", 100_000, "mean", ("black_death",), masked=True,
                       note="dead units keep a zero slot (black_death) for SuperSuit"),
     "mamujoco-halfcheetah": Task("mamujoco/HalfCheetah-6x1", 100_000, "mean",
-                                 ("pad_observations", "agent_indicator"), discrete=False, eval_episodes=5,
+                                 ("pad_observations", "agent_indicator"), discrete=False, eval_episodes=10,
                                  curve_points=5, curve_episodes=2,
                                  note="observations of different sizes: padded + agent id for the shared policy"),
 }  # fmt: skip
@@ -165,7 +175,34 @@ class Run:
         (self.path / "result.json").write_text(json.dumps(result, indent=2))
 
 
-Evaluator = Callable[[int], tuple[list[float], list[int], float | None]]
+#: ``evaluate(n_episodes, deterministic) -> (returns, lengths, win rate or None)``
+Evaluator = Callable[[int, bool], tuple[list[float], list[int], float | None]]
+
+#: the result.json fields of the evaluation with sampled actions
+STOCHASTIC = "stochastic"
+
+
+def final_evaluations(evaluate: Evaluator, task: Task) -> tuple[dict[str, Any], list[float], list[int]]:
+    """Greedy and sampled final evaluations: result fields, and the returns/lengths of the task's mode.
+
+    The greedy one fills ``return_mean``/``returns``/``win_rate``, the sampled one ``stochastic``;
+    torch is seeded before sampling so that a rerun plays the same actions.
+    """
+    fields: dict[str, Any] = {}
+    of_mode: tuple[list[float], list[int]] = ([], [])
+    for deterministic in (True, False):
+        if not deterministic:
+            th.manual_seed(EVAL_SEED)
+        returns, lengths, win_rate = evaluate(task.eval_episodes, deterministic)
+        values = {"return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)), "returns": returns,
+                  "win_rate": win_rate}  # fmt: skip
+        if deterministic:
+            fields.update(values)
+        else:
+            fields[STOCHASTIC] = values
+        if deterministic == (task.eval_policy == "greedy"):
+            of_mode = (returns, lengths)
+    return fields, *of_mode
 
 
 class CurveCallback(BaseCallback):
@@ -183,7 +220,7 @@ class CurveCallback(BaseCallback):
         if real >= self.next:
             self.next = real + self.every
             start, cpu = time.perf_counter(), time.process_time()
-            returns, lengths, _ = self.evaluate(self.run.task.curve_episodes)
+            returns, lengths, _ = self.evaluate(self.run.task.curve_episodes, self.run.task.eval_policy == "greedy")
             self.eval_wall += time.perf_counter() - start
             self.eval_cpu += time.process_time() - cpu
             self.run.record(self.num_timesteps, real, returns, lengths)
@@ -195,11 +232,7 @@ EXTRACTOR_KEYS = ("features_extractor_class", "features_extractor_kwargs")
 
 def entry_policy_kwargs(algo: str, env_id: str) -> dict[str, Any]:
     """The zoo entry's ``policy_kwargs`` (of ``default`` where the env has no entry), as written."""
-    try:
-        entry = load_entry(algo, env_id, CONFIG)
-    except MissingEntryError:
-        entry = load_entry(algo, "default", CONFIG)
-    return dict(entry.get("policy_kwargs") or {})
+    return dict(load_entry_or_default(algo, env_id, CONFIG)[1].get("policy_kwargs") or {})
 
 
 def is_attention(policy_kwargs: dict[str, Any]) -> bool:
@@ -264,11 +297,12 @@ def build_seqmarl(run: Run) -> Trainer:
     model = build_model(config, vec_env, run.seed, "cpu", 0)
     eval_env = env_fn()
 
-    def evaluate(n: int) -> tuple[list[float], list[int], float | None]:
+    def evaluate(n: int, deterministic: bool) -> tuple[list[float], list[int], float | None]:
         wins = WinRate()
         returns, lengths = cast(tuple[list[float], list[int]], evaluate_joint(
-            JointPolicy(model, eval_env, config.options), eval_env, n_eval_episodes=n, seed=EVAL_SEED,
-            return_episode_rewards=True, episode_end_callback=wins))  # fmt: skip
+            JointPolicy(model, eval_env, config.options, seed=EVAL_SEED), eval_env, n_eval_episodes=n,
+            deterministic=deterministic, seed=EVAL_SEED, return_episode_rewards=True,
+            episode_end_callback=wins))  # fmt: skip
         return returns, lengths, wins.rate
 
     def save(path: Path) -> None:
@@ -306,12 +340,12 @@ def build_shared(run: Run) -> Trainer:
                                                time_limits=run.method == "shared-bootstrap"))  # fmt: skip
     model = config.algo_class(env=vec_env, seed=run.seed, device="cpu", verbose=0, **kwargs)
     options = SequentialOptions(team_reward=cast(Any, run.task.team_reward))
-    act = shared_policy_act(model, eval_env, masked=run.task.masked)
+    acts = {det: shared_policy_act(model, eval_env, masked=run.task.masked, deterministic=det) for det in (True, False)}
 
-    def evaluate(n: int) -> tuple[list[float], list[int], float | None]:
+    def evaluate(n: int, deterministic: bool) -> tuple[list[float], list[int], float | None]:
         wins = WinRate()
-        returns, lengths = play_episodes(eval_env, eval_env.possible_agents, act, options, n, EVAL_SEED,
-                                         episode_end_callback=wins)  # fmt: skip
+        returns, lengths = play_episodes(eval_env, eval_env.possible_agents, acts[deterministic], options, n,
+                                         EVAL_SEED, episode_end_callback=wins)  # fmt: skip
         return returns, lengths, wins.rate
 
     info = {"algo": run.task.algo, "n_steps": kwargs["n_steps"], "gamma": kwargs["gamma"],
@@ -323,7 +357,7 @@ def build_shared(run: Run) -> Trainer:
 
 
 def train(run: Run, trainer: Trainer) -> dict[str, Any]:
-    """Train to the task's real-step budget, recording the curve; the final greedy evaluation."""
+    """Train to the task's real-step budget, recording the curve; the final evaluations."""
     curve = CurveCallback(run, trainer.evaluate, trainer.real_steps_of)
     wall, cpu = time.perf_counter(), time.process_time()
     trainer.model.learn(run.task.real_steps * trainer.n_agents, callback=[*trainer.callbacks, curve])
@@ -331,10 +365,9 @@ def train(run: Run, trainer: Trainer) -> dict[str, Any]:
     result: dict[str, Any] = {"train_wall_s": time.perf_counter() - wall - curve.eval_wall,
                               "train_cpu_s": time.process_time() - cpu - curve.eval_cpu}  # fmt: skip
     real, timesteps = trainer.real_steps_of(curve), int(trainer.model.num_timesteps)
-    returns, lengths, win_rate = trainer.evaluate(run.task.eval_episodes)
+    evaluations, returns, lengths = final_evaluations(trainer.evaluate, run.task)
     run.record(timesteps, real, returns, lengths)
-    result.update({"real_steps": int(real), "sub_steps": timesteps, "return_mean": float(np.mean(returns)),
-                   "return_std": float(np.std(returns)), "returns": returns, "win_rate": win_rate,
+    result.update({"real_steps": int(real), "sub_steps": timesteps, **evaluations,
                    "curve_eval_wall_s": curve.eval_wall, "n_agents": trainer.n_agents, **trainer.info})  # fmt: skip
     trainer.vec_env.close()
     if run.method in ("tppo", "tppo-attention") and trainer.save is not None:  # the teachers of `distilled`
@@ -395,16 +428,21 @@ def distill_tppo(run: Run, root: Path) -> dict[str, Any]:
     wall, cpu = time.perf_counter(), time.process_time()
     policy = distill(policy_in, env_fn, **settings)
     distill_wall, distill_cpu = time.perf_counter() - wall, time.process_time() - cpu
-    wins = WinRate()
-    returns, lengths = cast(tuple[list[float], list[int]], evaluate_decentralized(
-        policy, env_fn(), n_eval_episodes=run.task.eval_episodes, seed=EVAL_SEED, return_episode_rewards=True,
-        episode_end_callback=wins))  # fmt: skip
+
+    def evaluate(n: int, deterministic: bool) -> tuple[list[float], list[int], float | None]:
+        wins = WinRate()
+        returns, lengths = cast(tuple[list[float], list[int]], evaluate_decentralized(
+            policy, env_fn(), n_eval_episodes=n, deterministic=deterministic, seed=EVAL_SEED,
+            return_episode_rewards=True, episode_end_callback=wins))  # fmt: skip
+        return returns, lengths, wins.rate
+
+    evaluations, returns, lengths = final_evaluations(evaluate, run.task)
     run.record(teacher["sub_steps"], teacher["real_steps"], returns, lengths)
-    return {"real_steps": teacher["real_steps"], "return_mean": float(np.mean(returns)),
-            "return_std": float(np.std(returns)), "returns": returns, "win_rate": wins.rate,
-            "distill_wall_s": distill_wall, "distill_cpu_s": distill_cpu, "teacher": teacher_run.method,
+    return {"real_steps": teacher["real_steps"], **evaluations, "distill_wall_s": distill_wall,
+            "distill_cpu_s": distill_cpu, "teacher": teacher_run.method,
             "agreement": float(getattr(policy.info, "agreement", np.nan)),
             "teacher_return_mean": teacher["return_mean"],
+            "teacher_return_mean_stochastic": (teacher.get(STOCHASTIC) or {}).get("return_mean"),
             "settings": {k: str(v) for k, v in settings.items()}}  # fmt: skip
 
 
@@ -458,6 +496,7 @@ def run_task(root: Path, task_name: str, methods: list[str], seeds: list[int]) -
             run.save(result)
             shown = {k: round(v, 3) if isinstance(v, float) else v for k, v in result.items()
                      if k in ("return_mean", "return_std", "win_rate", "train_wall_s", "real_steps")}  # fmt: skip
+            shown["stochastic_mean"] = round(result[STOCHASTIC]["return_mean"], 3)
             print(f"{task_name:22} {method:15} seed {seed}: {shown}", flush=True)
 
 
@@ -465,8 +504,64 @@ def pooled_std(a: list[float], b: list[float]) -> float:
     return float(np.sqrt((np.var(a) + np.var(b)) / 2))
 
 
+def final_of(result: dict[str, Any], mode: str) -> dict[str, Any] | None:
+    """A result.json's final evaluation of ``mode`` (``None``: the run predates sampled evaluations)."""
+    return result if mode == "greedy" else result.get(STOCHASTIC)
+
+
+def method_rows(folder: Path, mode: str) -> dict[str, Any]:
+    """Per method: mean ± std over seeds of the ``mode`` final evaluations, win rate, time per real step."""
+    rows: dict[str, Any] = {}
+    for method in METHODS:
+        results = [json.loads(p.read_text()) for p in sorted((folder / method).glob("*/result.json"))]
+        evaluations = [final_of(r, mode) for r in results]
+        if not results or any(e is None for e in evaluations):
+            continue
+        finals = [e["return_mean"] for e in evaluations if e is not None]
+        wins = [e["win_rate"] for e in evaluations if e is not None and e.get("win_rate") is not None]
+        walls = [r["train_wall_s"] / r["real_steps"] for r in results if "train_wall_s" in r]
+        cpus = [r["train_cpu_s"] for r in results if "train_cpu_s" in r]
+        rows[method] = {"mean": float(np.mean(finals)), "std": float(np.std(finals)), "seeds": len(finals),
+                        "per_seed": finals, "win_rate": float(np.mean(wins)) if wins else None,
+                        "wall_ms_per_real_step": 1e3 * float(np.median(walls)) if walls else None,
+                        "train_cpu_s": float(np.median(cpus)) if cpus else None,
+                        "real_steps": results[0]["real_steps"]}  # fmt: skip
+    return rows
+
+
+def compare(folder: Path, rows: dict[str, Any], zoo: str, random: float | None, mode: str) -> dict[str, Any]:
+    """The zoo T-PPO against the shared route (verdict) and against its distilled students (gap)."""
+    entry: dict[str, Any] = {}
+    if zoo in rows and "shared" in rows:
+        t, s = rows[zoo], rows["shared"]
+        margin = pooled_std(t["per_seed"], s["per_seed"])
+        entry["tppo_vs_shared"] = ("better" if t["mean"] > s["mean"] + margin
+                                   else "tie" if t["mean"] >= s["mean"] - margin else "worse")  # fmt: skip
+    if zoo in rows and "distilled" in rows:
+        gap = rows[zoo]["mean"] - rows["distilled"]["mean"]
+        span = rows[zoo]["mean"] - (random or 0.0)
+        # normalised by T-PPO's gain over random: undefined where T-PPO is not above random
+        entry["distill_gap"] = gap / span if random is not None and span > 1e-9 else None
+        # paired: teacher and student play the same evaluation episodes (same seeds), so the
+        # per-episode differences are free of the episodes' own spread
+        pairs = []
+        for seed_run in sorted((folder / "distilled").glob("*/result.json")):
+            student = final_of(json.loads(seed_run.read_text()), mode)
+            teacher_file = folder / zoo / seed_run.parent.name / "result.json"
+            teacher = final_of(json.loads(teacher_file.read_text()), mode) if teacher_file.is_file() else None
+            if student is not None and teacher is not None:
+                pairs += list(np.subtract(teacher["returns"], student["returns"]))
+        if pairs and entry["distill_gap"] is not None:
+            entry["distill_gap_se"] = float(np.std(pairs) / np.sqrt(len(pairs)) / span)
+    return entry
+
+
 def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str, Any]:
-    """Gather the finished runs (and the interleaved timings, if measured): table, JSON, learning curves."""
+    """Gather the finished runs (and the interleaved timings, if measured): table, JSON, learning curves.
+
+    Each task's entry holds its ``eval_policy``'s rows, verdict and distillation gap; ``other``
+    holds the same for the other evaluation mode.
+    """
     timings = json.loads(timing_file.read_text())["tasks"] if timing_file.is_file() else {}
     # a task whose runs are not under `root` keeps its entry of the report already in `out` (a task
     # rerun at another budget, or in another environment, does not erase the others), marked so
@@ -480,54 +575,29 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
             if task_name in previous:
                 table[task_name] = {**previous[task_name], "runs": previous[task_name].get("runs", f"kept from {out}")}
             continue
-        rows: dict[str, Any] = {}
-        for method in METHODS:
-            results = [json.loads(p.read_text()) for p in sorted((folder / method).glob("*/result.json"))]
-            if not results:
-                continue
-            finals = [r["return_mean"] for r in results]
-            wins = [r["win_rate"] for r in results if r.get("win_rate") is not None]
-            walls = [r["train_wall_s"] / r["real_steps"] for r in results if "train_wall_s" in r]
-            cpus = [r["train_cpu_s"] for r in results if "train_cpu_s" in r]
-            rows[method] = {"mean": float(np.mean(finals)), "std": float(np.std(finals)), "seeds": len(finals),
-                            "per_seed": finals, "win_rate": float(np.mean(wins)) if wins else None,
-                            "wall_ms_per_real_step": 1e3 * float(np.median(walls)) if walls else None,
-                            "train_cpu_s": float(np.median(cpus)) if cpus else None,
-                            "real_steps": results[0]["real_steps"]}  # fmt: skip
-        entry: dict[str, Any] = {"env_id": task.env_id, "team_reward": task.team_reward, "methods": rows,
-                                 "shared_wrappers": list(task.shared_wrappers), "note": task.note,
+        mode, other = task.eval_policy, "stochastic" if task.eval_policy == "greedy" else "greedy"
+        rows = method_rows(folder, mode)
+        entry: dict[str, Any] = {"env_id": task.env_id, "team_reward": task.team_reward, "eval_policy": mode,
+                                 "methods": rows, "shared_wrappers": list(task.shared_wrappers), "note": task.note,
                                  "runs": str(folder)}  # fmt: skip
         entry["random"] = cached_random_return(folder, task)
         zoo = entry["zoo_method"] = zoo_method(task)
+        entry.update(compare(folder, rows, zoo, entry["random"], mode))
+        other_rows = method_rows(folder, other)
+        if zoo in other_rows:  # runs older than the sampled evaluations have only the greedy one
+            entry["other"] = {"eval_policy": other, "methods": other_rows,
+                              **compare(folder, other_rows, zoo, entry["random"], other)}  # fmt: skip
         if zoo in rows and "shared" in rows:
             t, s = rows[zoo], rows["shared"]
-            margin = pooled_std(t["per_seed"], s["per_seed"])
-            entry["tppo_vs_shared"] = ("better" if t["mean"] > s["mean"] + margin
-                                       else "tie" if t["mean"] >= s["mean"] - margin else "worse")  # fmt: skip
             if t["wall_ms_per_real_step"] and s["wall_ms_per_real_step"]:  # from the training runs: noisy
                 entry["wall_ratio_in_runs"] = t["wall_ms_per_real_step"] / s["wall_ms_per_real_step"]
         if task_name in timings:  # interleaved, medians: the ratio to report
             entry["wall_ratio_tppo_over_shared"] = timings[task_name]["ratio"]
             entry["timing"] = timings[task_name]
-        if zoo in rows and "distilled" in rows:
-            gap = rows[zoo]["mean"] - rows["distilled"]["mean"]
-            span = rows[zoo]["mean"] - (entry["random"] or 0.0)
-            # normalised by T-PPO's gain over random: undefined where T-PPO is not above random
-            entry["distill_gap"] = gap / span if entry["random"] is not None and span > 1e-9 else None
-            # paired: teacher and student play the same evaluation episodes (same seeds), so the
-            # per-episode differences are free of the episodes' own spread
-            pairs = []
-            for seed_run in sorted((folder / "distilled").glob("*/result.json")):
-                student = json.loads(seed_run.read_text())
-                teacher = folder / zoo / seed_run.parent.name / "result.json"
-                if teacher.is_file():
-                    pairs += list(np.subtract(json.loads(teacher.read_text())["returns"], student["returns"]))
-            if pairs and entry["distill_gap"] is not None:
-                entry["distill_gap_se"] = float(np.std(pairs) / np.sqrt(len(pairs)) / span)
         try:
             trained = [m for m in METHODS if m != "distilled" and (folder / m).is_dir()]  # distilled: one point
             figure = plot_learning_curves(folder, out=figures / f"{task_name}.png", algos=trained,
-                                          title=f"{task_name}: {task.env_id}")  # fmt: skip
+                                          title=f"{task_name}: {task.env_id} ({mode} evaluation)")  # fmt: skip
             entry["figure"] = str(figure)
         except ValueError as exc:
             entry["figure"] = f"none: {exc}"
@@ -545,33 +615,41 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
 
 
 def markdown_table(table: dict[str, Any]) -> str:
-    """The README's table: mean ± std over seeds (SMAX: win rate too), the verdict, the wall ratio."""
+    """The README's table: mean ± std over seeds (SMAX: win rate too), the verdict, the wall ratio.
+
+    One line per task in its reported evaluation mode, and one below it in the other mode where
+    it was measured (in italics: the verdict and gap the targets do not read).
+    """
     names = {"tppo": "T-PPO", "tppo-attention": "T-PPO + attention", "tdqn": "T-DQN", "shared": "shared PPO",
              "shared-team": "shared PPO, team reward", "shared-bootstrap": "shared PPO, time limits bootstrapped",
              "noshare": "no shared actions",
              "distilled": "distilled T-PPO"}  # fmt: skip
-    lines = ["| task | real steps | random | " + " | ".join(names[m] for m in METHODS)
-             + " | zoo T-PPO vs shared | distilled gap | wall ratio |", "|---" * (len(METHODS) + 6) + "|"]  # fmt: skip
+    lines = ["| task | evaluation | real steps | random | " + " | ".join(names[m] for m in METHODS)
+             + " | zoo T-PPO vs shared | distilled gap | wall ratio |", "|---" * (len(METHODS) + 7) + "|"]  # fmt: skip
     for task_name, entry in table.items():
-        cells = []
-        for method in METHODS:
-            row = entry["methods"].get(method)
-            cell = "-" if row is None else f"{row['mean']:.3g} ± {row['std']:.2g}"
-            if row is not None and row["win_rate"] is not None:
-                cell += f" ({100 * row['win_rate']:.0f} % won)"
-            if row is not None and row["seeds"] < 3:  # a std over fewer seeds says little
-                cell += f" ({row['seeds']} seed{'s' if row['seeds'] > 1 else ''})"
-            if row is not None and method == entry.get("zoo_method"):
-                cell = f"**{cell}**"
-            cells.append(cell)
         real = next(iter(entry["methods"].values()))["real_steps"] if entry["methods"] else 0
-        gap = entry.get("distill_gap")
         ratio = entry.get("wall_ratio_tppo_over_shared", entry.get("wall_ratio_in_runs"))
         rand = "-" if entry["random"] is None else f"{entry['random']:.3g}"
-        lines.append(f"| {task_name} | {real:,} | {rand} | " + " | ".join(cells)
-                     + f" | {entry.get('tppo_vs_shared', '-')} | " + ("-" if gap is None else f"{100 * gap:.1f} %"
-                     + (f" ± {100 * entry['distill_gap_se']:.1f}" if "distill_gap_se" in entry else ""))
-                     + " | " + ("-" if ratio is None else f"{ratio:.2f}") + " |")  # fmt: skip
+        views = [(entry, task_name, "-" if ratio is None else f"{ratio:.2f}")]
+        if "other" in entry:
+            views.append((entry["other"], f"*{task_name}*", ""))
+        for view, label, ratio_cell in views:
+            cells = []
+            for method in METHODS:
+                row = view["methods"].get(method)
+                cell = "-" if row is None else f"{row['mean']:.3g} ± {row['std']:.2g}"
+                if row is not None and row["win_rate"] is not None:
+                    cell += f" ({100 * row['win_rate']:.0f} % won)"
+                if row is not None and row["seeds"] < 3:  # a std over fewer seeds says little
+                    cell += f" ({row['seeds']} seed{'s' if row['seeds'] > 1 else ''})"
+                if row is not None and method == entry.get("zoo_method"):
+                    cell = f"**{cell}**"
+                cells.append(cell)
+            gap = view.get("distill_gap")
+            gap_cell = "-" if gap is None else (f"{100 * gap:.1f} %" + (
+                f" ± {100 * view['distill_gap_se']:.1f}" if "distill_gap_se" in view else ""))  # fmt: skip
+            lines.append(f"| {label} | {view.get('eval_policy', 'greedy')} | {real:,} | {rand} | " + " | ".join(cells)
+                         + f" | {view.get('tppo_vs_shared', '-')} | {gap_cell} | {ratio_cell} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
