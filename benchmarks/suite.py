@@ -19,6 +19,8 @@ these budgets deadlock below random), with the other mode shown beside it:
                     terms) it tells the credit signal apart from the transformation
 ``shared-bootstrap`` the same as ``shared`` with time limits told to SB3 (``TimeLimit.truncated``):
                     SuperSuit's route ends the value at a time limit, seqmarl's envs bootstrap it
+``tppo-terminal``   T-PPO with time limits as terminal states (SB3 told no done is a truncation), as
+                    SuperSuit's route treats them: the converse of ``shared-bootstrap``
 ``noshare``         T-PPO with ``share_actions=False`` (the agents do not see the previous actions)
 ``distilled``       the zoo-entry T-PPO distilled into decentralized per-agent policies
 
@@ -61,7 +63,7 @@ from typing import Any, cast
 import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.vec_env import VecMonitor
+from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from shared_policy import homogenize, shared_policy_act, shared_policy_vec_env, team_reward_env
@@ -78,7 +80,8 @@ from seqmarl.zoo.hyperparams import load_entry_or_default
 #: ``--conf``: the zoo YAML (a folder of ``<algo>.yml`` or one file, as ``seqmarl train -conf``);
 #: ``None`` is seqmarl's ``zoo_configs``
 CONFIG: Path | None = None
-METHODS = ("tppo", "tppo-attention", "tdqn", "shared", "shared-team", "shared-bootstrap", "noshare", "distilled")
+METHODS = ("tppo", "tppo-attention", "tdqn", "shared", "shared-team", "shared-bootstrap", "tppo-terminal", "noshare",
+           "distilled")  # fmt: skip
 EVAL_SEED = 10_000
 
 
@@ -227,6 +230,19 @@ class CurveCallback(BaseCallback):
         return real < self.run.task.real_steps
 
 
+class TimeLimitAsTerminal(VecEnvWrapper):
+    """Marks no done as a time limit, so that SB3 does not bootstrap there (SuperSuit's route does not either)."""
+
+    def reset(self) -> Any:
+        return self.venv.reset()
+
+    def step_wait(self) -> Any:
+        observations, rewards, dones, infos = self.venv.step_wait()
+        for info in infos:
+            info["TimeLimit.truncated"] = False
+        return observations, rewards, dones, infos
+
+
 EXTRACTOR_KEYS = ("features_extractor_class", "features_extractor_kwargs")
 
 
@@ -248,7 +264,7 @@ def seqmarl_algo(run: Run) -> tuple[str, dict[str, Any]]:
     """
     algo = "dqn" if run.method == "tdqn" else run.task.algo
     overrides: dict[str, Any] = {}
-    if run.method in ("tppo", "tppo-attention", "noshare"):
+    if run.method in ("tppo", "tppo-attention", "tppo-terminal", "noshare"):
         written = entry_policy_kwargs(algo, run.task.env_id)
         network = {k: v for k, v in written.items() if k not in EXTRACTOR_KEYS}
         overrides["policy_kwargs"] = network  # MLP, whatever extractor the zoo entry names
@@ -294,6 +310,8 @@ def build_seqmarl(run: Run) -> Trainer:
             return make_family_batch(run.task.env_id, num_envs, batch_seed, **env_kwargs)
 
     vec_env = build_vec_env(env_fn, config, run.seed, native_batch=native)
+    if run.method == "tppo-terminal":
+        vec_env = TimeLimitAsTerminal(vec_env)
     model = build_model(config, vec_env, run.seed, "cpu", 0)
     eval_env = env_fn()
 
@@ -622,7 +640,7 @@ def markdown_table(table: dict[str, Any]) -> str:
     """
     names = {"tppo": "T-PPO", "tppo-attention": "T-PPO + attention", "tdqn": "T-DQN", "shared": "shared PPO",
              "shared-team": "shared PPO, team reward", "shared-bootstrap": "shared PPO, time limits bootstrapped",
-             "noshare": "no shared actions",
+             "tppo-terminal": "T-PPO, time limits terminal", "noshare": "no shared actions",
              "distilled": "distilled T-PPO"}  # fmt: skip
     lines = ["| task | evaluation | real steps | random | " + " | ".join(names[m] for m in METHODS)
              + " | zoo T-PPO vs shared | distilled gap | wall ratio |", "|---" * (len(METHODS) + 7) + "|"]  # fmt: skip

@@ -60,8 +60,9 @@ mpe2/simple_spread_v3: &simple_spread
   # (benchmarks/suite.py, 33,000 real steps, 3 seeds), at 1.3x its wall time
   # seqmarl distill: behaviour cloning plus DAgger rounds (the suite, 33,000 real steps: BC alone on
   # 20,000 samples kept 15.7 % less of the attention teacher's gain over random; one DAgger round
-  # on 50,000 kept 13.2 % +- 5.0 less of the MLP teacher's)
-  distill: {n_samples: 50000, dagger_iterations: 3}
+  # on 50,000 kept 13.2 % +- 5.0 less of the MLP teacher's, three rounds 10.1 % +- 4.7 with the
+  # default 64 x 64 student; a 256 x 256 student on 100,000 samples closes most of the rest)
+  distill: {n_samples: 100000, dagger_iterations: 5, net_arch: [256, 256]}
 
 # mpe2 >= 1.2 names it simple_spread_v4 (the same task and arguments)
 mpe2/simple_spread_v4: *simple_spread
@@ -100,16 +101,20 @@ rware/rware-tiny-2ag-v2: &epymarl
   marl_gae_lambda: 0.95  # per real step (gae_lambda = 0.95 ** (1/n) per sub-step)
   ent_coef: 0.01
   marl_gamma: 0.99
+  # evaluated with sampled actions (EPyMARL's convention): the teacher's sampled actions as labels
+  distill: {rollout: stochastic, n_samples: 50000, dagger_iterations: 3}
 lbf/Foraging-8x8-3p-3f-v3: *epymarl
 
 # LBF 8x8-2p-3f, found with `seqmarl train --algo ppo --env lbf/Foraging-8x8-2p-3f-v3 -optimize
 # --n-trials 24 -n 100000 --eval-episodes 20 --n-evaluations 4 --n-startup-trials 8` (trial 8 of 18,
-# benchmarks/results/tune_lbf-2p/). At 49,504 real steps (3 seeds, benchmarks/suite.py) the entry
-# above scored 0.047 +- 0.004 (shared-policy PPO with its settings 0.077 +- 0.021); this one
-# 0.195 +- 0.018 (shared-policy PPO with its settings 0.076 +- 0.027). The learning-rate and entropy
-# schedules span n_timesteps: keep them together. Its cost: ~4x the CPU per real step of the entry
-# above (10 epochs of batch 64, 256 x 256), and the extractor makes it 1.55x the shared route's wall
-# time per real step (1.04x without it; suite.py --timing).
+# benchmarks/results/tune_lbf-2p/; the search scored greedy episodes), without the search's
+# attention extractor (4 heads, latent 16). benchmarks/suite.py, 49,504 real steps, 3 seeds, sampled
+# actions (EPyMARL's convention): this MLP 0.456 +- 0.028, with the extractor 0.303 +- 0.038, at
+# 1.01x the shared route's wall time per real step instead of 1.55x (suite.py --timing); greedy,
+# every method stays below random (0.202) at this budget. The shared-policy route with these
+# settings scores 0.753 +- 0.089: T-PPO loses here (README, "Real-env families"). The learning-rate
+# and entropy schedules span n_timesteps: keep them together. Its cost: ~4x the CPU per real step
+# of the entry above (10 epochs of batch 64, 256 x 256).
 lbf/Foraging-8x8-2p-3f-v3:
   team_reward: sum
   n_timesteps: 100000  # 50,000 real steps
@@ -129,11 +134,11 @@ lbf/Foraging-8x8-2p-3f-v3:
   order: random
   policy_kwargs:
     net_arch: [256, 256]
-    features_extractor_class: seqmarl.torch_layers.AgentAttentionExtractor
-    features_extractor_kwargs: {n_heads: 4, latent_dim: 16}
   # the search's setting; tau 0.5 is PPO's own critic target (tests/test_optimistic.py)
   rollout_buffer_class: seqmarl.algos.optimistic.ExpectileRolloutBuffer
   rollout_buffer_kwargs: {tau: 0.5}
+  # the teacher's sampled actions as labels (evaluated with sampled actions), then DAgger rounds
+  distill: {rollout: stochastic, n_samples: 50000, dagger_iterations: 3}
 
 # mpe2's speaker-listener (2 agents, different spaces and roles). Starting point, not tuned.
 mpe2/simple_speaker_listener_v4:
@@ -170,4 +175,6 @@ mamujoco/HalfCheetah-6x1:
   learning_rate: 3.0e-4
   marl_gae_lambda: 0.95  # per real step (gae_lambda = 0.95 ** (1/n) per sub-step)
   marl_gamma: 0.99
-  distill: {n_samples: 50000, dagger_iterations: 1}
+  # a 256 x 256 student on 100,000 decisions (suite, 33,000 real steps: 41 % of the teacher's gain
+  # over random lost, 57 % with 64 x 64 on 50,000, 42 % with squared error; agreement > 0.97 in all)
+  distill: {n_samples: 100000, dagger_iterations: 3, net_arch: [256, 256]}
