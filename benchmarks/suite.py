@@ -5,7 +5,7 @@ of the PettingZoo env = one transition of every agent) and is evaluated in the r
 same evaluation episodes (episode ``i`` reset with ``10_000 + i``), greedily and with sampled
 actions (torch seeded): the table reports the task's ``Task.eval_policy`` (greedy, except LBF and
 RWARE, where EPyMARL's actor-critic results sample at test time and where greedy policies of
-these budgets deadlock below random), with the other mode shown beside it:
+these budgets score at or below random), with the other mode shown beside it:
 
 ``tppo``            T-PPO as ``seqmarl train --algo ppo`` builds it (the task's zoo entry), no extractor
 ``tppo-attention``  the same with :class:`~seqmarl.AgentAttentionExtractor`
@@ -83,6 +83,8 @@ CONFIG: Path | None = None
 METHODS = ("tppo", "tppo-attention", "tdqn", "shared", "shared-team", "shared-bootstrap", "tppo-terminal", "noshare",
            "distilled")  # fmt: skip
 EVAL_SEED = 10_000
+#: the evaluation with sampled actions: its ``Task.eval_policy`` name and its result.json field
+STOCHASTIC = "stochastic"
 
 
 @dataclass(frozen=True)
@@ -114,6 +116,10 @@ class Task:
     note: str = ""
     eval_policy: str = "greedy"
 
+    def __post_init__(self) -> None:
+        if self.eval_policy not in ("greedy", STOCHASTIC):
+            raise ValueError(f"eval_policy must be 'greedy' or {STOCHASTIC!r}, not {self.eval_policy!r}.")
+
     @property
     def algo(self) -> str:
         return "ppo_mask" if self.masked else "ppo"
@@ -126,7 +132,7 @@ TASKS: dict[str, Task] = {
                              ("pad_observations", "pad_action_space", "agent_indicator"),
                              note="roles differ: padded spaces + agent id for the shared policy"),
     # EPyMARL's actor-critic methods sample their actions at test time (its `soft_policies` selector);
-    # greedy PPO policies at these budgets repeat a failing action and score below random on LBF
+    # greedy PPO policies at these budgets score at or below random on LBF
     "lbf-2p": Task("lbf/Foraging-8x8-2p-3f-v3", 150_000, "sum", eval_episodes=50, eval_policy="stochastic"),
     "lbf-3p": Task("lbf/Foraging-8x8-3p-3f-v3", 150_000, "sum", eval_episodes=50, eval_policy="stochastic"),
     "rware": Task("rware/rware-tiny-2ag-v2", 150_000, "sum", eval_episodes=5, curve_points=5, curve_episodes=2,
@@ -180,9 +186,6 @@ class Run:
 
 #: ``evaluate(n_episodes, deterministic) -> (returns, lengths, win rate or None)``
 Evaluator = Callable[[int, bool], tuple[list[float], list[int], float | None]]
-
-#: the result.json fields of the evaluation with sampled actions
-STOCHASTIC = "stochastic"
 
 
 def final_evaluations(evaluate: Evaluator, task: Task) -> tuple[dict[str, Any], list[float], list[int]]:
