@@ -61,7 +61,7 @@ mpe2/simple_spread_v3: &simple_spread
   # seqmarl distill: behaviour cloning plus DAgger rounds (the suite, 33,000 real steps: BC alone on
   # 20,000 samples kept 15.7 % less of the attention teacher's gain over random; one DAgger round
   # on 50,000 kept 13.2 % +- 5.0 less of the MLP teacher's, three rounds 10.1 % +- 4.7 with the
-  # default 64 x 64 student; a 256 x 256 student on 100,000: 6.5 % with 3 rounds, 0.4 % +- 4.5 with 5)
+  # default 64 x 64 student; a 256 x 256 student on 100,000: 6.6 % with 3 rounds, 0.4 % +- 4.5 with 5)
   distill: {n_samples: 100000, dagger_iterations: 5, net_arch: [256, 256]}
 
 # mpe2 >= 1.2 names it simple_spread_v4 (the same task and arguments)
