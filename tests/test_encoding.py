@@ -102,6 +102,22 @@ def test_state_and_no_share_actions_layouts():
         enc.encode(np.zeros(2), 0)
 
 
+@pytest.mark.parametrize("mode", ["flat", "dict"])
+def test_without_the_agent_id_every_agent_sees_the_same_encoding(mode):
+    enc = make_encoder(agent_id=False, observation_mode=mode)
+    assert list(enc.observation_layout.parts) == ["observation", "slots"]
+    slots = enc.empty_slots()
+    first, second = (enc.encode(np.array([0.1, 0.2]), acting, slots) for acting in (0, 2))
+    assert enc.observation_space.contains(first)
+    for name in enc.observation_layout.parts:  # who acts is not in the observation
+        np.testing.assert_array_equal(enc.split(first)[name], enc.split(second)[name])
+    rebuilt = SequentialEncoder.from_description(enc.describe())
+    assert rebuilt.observation_layout == enc.observation_layout and not rebuilt.agent_id
+    # a description saved before the option existed rebuilds the encoder with the id
+    old = {k: v for k, v in make_encoder().describe().items() if k != "agent_id"}
+    assert SequentialEncoder.from_description(old).agent_id
+
+
 def test_dict_mode_is_the_flat_layout_split():
     flat = make_encoder()
     as_dict = make_encoder(observation_mode="dict")

@@ -13,7 +13,7 @@ from tests.toy_envs import ToyEnv, first_actions, max_reward, reverse_order
 def test_defaults_and_keys():
     options = SequentialOptions()
     assert SequentialOptions.keys() == (
-        "order", "team_reward", "include_state", "observation_mode", "share_actions", "learners", "others"
+        "order", "team_reward", "include_state", "observation_mode", "share_actions", "learners", "others", "agent_id"
     )  # fmt: skip
     assert options.to_dict() == {
         "order": "fixed",
@@ -23,6 +23,7 @@ def test_defaults_and_keys():
         "share_actions": True,
         "learners": None,
         "others": "random",
+        "agent_id": True,
     }
 
 

@@ -20,6 +20,22 @@ def run_checkers(env: gym.Env) -> list[str]:
     return [str(w.message) for w in caught]
 
 
+def test_without_the_agent_id_the_env_passes_the_checkers_and_a_policy_round_trips(tmp_path):
+    from stable_baselines3 import PPO
+
+    from seqmarl import JointPolicy
+
+    env = SequentialEnv(ToyEnv(), agent_id=False)
+    assert not any("agent" in m and "id" in m for m in run_checkers(env))
+    assert env.observation_space.shape == (2 + 3 * 4,)  # own observation + three slots, no id
+    model = PPO("MlpPolicy", env, n_steps=12, batch_size=12, n_epochs=1, seed=0, device="cpu").learn(12)
+    JointPolicy(model, ToyEnv(), env.options).save(tmp_path / "policy.zip")
+    loaded = JointPolicy.load(tmp_path / "policy.zip", env=ToyEnv(), device="cpu")
+    assert loaded.options.agent_id is False and not loaded.encoder.agent_id
+    observations = ToyEnv().reset(seed=0)[0]
+    assert JointPolicy(model, ToyEnv(), env.options).predict(observations) == loaded.predict(observations)
+
+
 BOUNDED_TOYS = {
     "discrete": lambda: ToyEnv(),
     "hetero_discrete": lambda: ToyEnv(

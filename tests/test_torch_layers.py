@@ -143,6 +143,9 @@ def test_clear_errors():
     hidden = SequentialEnv(ToyEnv(), share_actions=False)
     with pytest.raises(ValueError, match="share_actions=False"):
         AgentAttentionExtractor(hidden.observation_space, encoder=hidden.encoder)
+    anonymous = SequentialEnv(ToyEnv(), agent_id=False)
+    with pytest.raises(ValueError, match="agent_id=False"):
+        AgentAttentionExtractor(anonymous.observation_space, encoder=anonymous.encoder)
     other = SequentialEnv(ToyEnv(n_agents=4))
     with pytest.raises(ValueError, match="not this SequentialEnv"):
         AgentAttentionExtractor(other.observation_space, encoder=env.encoder)
@@ -172,6 +175,18 @@ def test_action_conditioned_features_are_the_outer_product():
     parts = enc.split(obs)
     ctx = np.concatenate([[1.0], parts["agent_id"], parts["slots"].ravel()])
     np.testing.assert_allclose(features[enc.obs_dim :], np.outer(parts["observation"], ctx).ravel())
+
+
+def test_action_conditioned_features_without_the_agent_id():
+    from seqmarl.torch_layers import ActionConditionedExtractor
+
+    env = SequentialEnv(make("matrix-multitask"), agent_id=False)
+    extractor = ActionConditionedExtractor(env.observation_space, encoder=env.encoder)
+    obs, _ = env.reset(seed=0)
+    parts = env.encoder.split(obs)
+    features = extractor(th.as_tensor(obs[None]))[0].numpy()
+    ctx = np.concatenate([[1.0], parts["slots"].ravel()])
+    np.testing.assert_allclose(features[env.encoder.obs_dim :], np.outer(parts["observation"], ctx).ravel())
 
 
 def test_action_conditioned_dict_mode_equals_flat_mode():

@@ -2,10 +2,20 @@
 
 Everything else in seqmarl trains with unmodified SB3 / sb3-contrib algorithms. This package
 holds the paper's regularized T-PPO (Sec. 4.2, Fig. 2) and the optimistic (expectile) critic
-targets that let T-PPO find risky optima (:mod:`seqmarl.algos.optimistic`).
+targets that let T-PPO find risky optima (:mod:`seqmarl.algos.optimistic`) and the individual
+credit that trains each agent on its own reward where agents earn their own
+(:mod:`seqmarl.algos.individual_credit`).
 """
 
+from seqmarl.algos.individual_credit import IndividualCreditCallback, IndividualCreditRolloutBuffer
 from seqmarl.algos.optimistic import ExpectileRolloutBuffer
 from seqmarl.algos.regularized_ppo import MainMHANetwork, RegularizedAttentionPolicy, RegularizedPPO
 
-__all__ = ["ExpectileRolloutBuffer", "MainMHANetwork", "RegularizedAttentionPolicy", "RegularizedPPO"]
+__all__ = [
+    "ExpectileRolloutBuffer",
+    "IndividualCreditCallback",
+    "IndividualCreditRolloutBuffer",
+    "MainMHANetwork",
+    "RegularizedAttentionPolicy",
+    "RegularizedPPO",
+]

@@ -10,7 +10,7 @@ Flat layout of one observation (``float32``), in this order:
 
 ``observation``  the acting agent's own observation, flattened and zero-padded to the largest
                  agent observation;
-``agent_id``     one-hot of the acting agent over ``possible_agents``;
+``agent_id``     (unless ``agent_id=False``) one-hot of the acting agent over ``possible_agents``;
 ``slots``        (only with ``share_actions=True``) for every agent of ``possible_agents``, a slot
                  ``[acted, action encoding]``: ``acted`` is 1 when the agent has already chosen
                  its action this round; the encoding is one-hot (``Discrete``), one-hot per
@@ -74,6 +74,7 @@ class SequentialEncoder:
         state_space: spaces.Space | None = None,
         share_actions: bool = True,
         observation_mode: ObservationMode = "flat",
+        agent_id: bool = True,
     ) -> None:
         if len(possible_agents) == 0:
             raise ValueError("The env has no possible_agents: a multi-agent env needs at least one agent.")
@@ -85,6 +86,7 @@ class SequentialEncoder:
         self.n_agents = len(self.agents)
         self.agent_index: dict[str, int] = {agent: i for i, agent in enumerate(self.agents)}
         self.share_actions = bool(share_actions)
+        self.agent_id = bool(agent_id)
         self.observation_mode: ObservationMode = observation_mode
         self.includes_state = state_space is not None
 
@@ -106,7 +108,7 @@ class SequentialEncoder:
 
         sizes = {
             "observation": 0 if self.image_shape is not None else self.own_obs_dim,
-            "agent_id": self.n_agents,
+            "agent_id": self.n_agents if self.agent_id else 0,
             "slots": self.n_agents * self.slot_dim if share_actions else 0,
             "state": state_low.size,
         }
@@ -130,7 +132,7 @@ class SequentialEncoder:
             self._own_low, self._own_high = np.zeros(0), np.zeros(0)
         low, high = (
             np.concatenate(
-                [own, np.full(self.n_agents, flag), np.tile(slot, self.n_agents * share_actions), state]
+                [own, np.full(self.n_agents * self.agent_id, flag), np.tile(slot, self.n_agents * share_actions), state]
             ).astype(np.float32)
             for own, flag, slot, state in zip(
                 (self._own_low, self._own_high), (0.0, 1.0), slot_bounds, (state_low, state_high), strict=True
@@ -174,6 +176,7 @@ class SequentialEncoder:
             state_space=state_space if options.include_state else None,
             share_actions=options.share_actions,
             observation_mode=options.observation_mode,
+            agent_id=options.agent_id,
         )
 
     @classmethod
@@ -336,11 +339,12 @@ class SequentialEncoder:
         if not image:  # an image is a part of its own, outside the flat vector
             out[..., self.layout["observation"]] = own_obs
         acting = np.asarray(acting, dtype=np.int64)
-        first_id = self.layout["agent_id"].start
-        if out.ndim == 2:  # the common case, a batch of rows: one fancy write
-            out[row_index(len(out))[:, 0], first_id + acting] = 1.0
-        else:  # ``ids`` is a view into ``out``: this writes the one-hot in place.
-            np.put_along_axis(out[..., self.layout["agent_id"]], acting[..., None], 1.0, axis=-1)
+        if self.agent_id:
+            first_id = self.layout["agent_id"].start
+            if out.ndim == 2:  # the common case, a batch of rows: one fancy write
+                out[row_index(len(out))[:, 0], first_id + acting] = 1.0
+            else:  # ``ids`` is a view into ``out``: this writes the one-hot in place.
+                np.put_along_axis(out[..., self.layout["agent_id"]], acting[..., None], 1.0, axis=-1)
         if self.share_actions:
             if slots is None:
                 raise ValueError("encode() needs the previous-action slots when share_actions=True.")
@@ -374,6 +378,7 @@ class SequentialEncoder:
             "state_space": None if self._state_space is None else space_to_dict(self._state_space),
             "share_actions": self.share_actions,
             "observation_mode": self.observation_mode,
+            "agent_id": self.agent_id,
             "layout": self.observation_layout.to_dict(),
         }
 
@@ -392,6 +397,7 @@ class SequentialEncoder:
             state_space=None if state is None else space_from_dict(state),
             share_actions=bool(data["share_actions"]),
             observation_mode=data["observation_mode"],
+            agent_id=bool(data.get("agent_id", True)),  # saved before the option existed: with the id
         )
         if "layout" in data and ObservationLayout.from_dict(data["layout"]) != encoder.observation_layout:
             raise ValueError(

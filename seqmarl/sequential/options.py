@@ -66,6 +66,7 @@ class OptionKeywords(TypedDict, total=False):
     share_actions: bool
     learners: Sequence[str] | None
     others: Others
+    agent_id: bool
 
 
 @dataclass(frozen=True)
@@ -91,6 +92,10 @@ class SequentialOptions:
     :param others: what the other agents do: ``"random"`` (uniform actions, seeded) or
         ``callable(observations, infos) -> {agent: action}`` (a fixed or scripted team), given the
         others' own observations and infos.
+    :param agent_id: show the acting agent's one-hot id. ``False`` leaves it out where the own
+        observation already says who acts and the agents are alike (LBF's observations list the
+        observer first): one shared function for every agent instead of one per id (on LBF 2p
+        the id cost the shared-policy route 0.2 of its 0.75 return, benchmarks/suite.py).
     """
 
     order: Order = "fixed"
@@ -100,6 +105,7 @@ class SequentialOptions:
     share_actions: bool = True
     learners: tuple[str, ...] | None = None
     others: Others = "random"
+    agent_id: bool = True
 
     def __post_init__(self) -> None:
         if not (self.order in _ORDERS if isinstance(self.order, str) else callable(self.order)):
@@ -108,7 +114,7 @@ class SequentialOptions:
             raise ValueError(f"team_reward must be 'mean', 'sum' or a callable(rewards), not {self.team_reward!r}.")
         if self.observation_mode not in _MODES:
             raise ValueError(f"observation_mode must be 'flat' or 'dict', not {self.observation_mode!r}.")
-        for name in ("include_state", "share_actions"):
+        for name in ("include_state", "share_actions", "agent_id"):
             value = getattr(self, name)
             if not isinstance(value, bool | np.bool_):
                 raise TypeError(f"{name} must be True or False, not {value!r}.")

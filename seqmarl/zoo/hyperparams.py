@@ -9,7 +9,7 @@ Keys are SB3 constructor arguments, plus:
 ``marl_gamma``         the multi-agent discount; becomes ``gamma = marl_gamma ** (1/n_agents)``;
 ``marl_gae_lambda``    GAE's lambda per real step; becomes ``gae_lambda = marl_gae_lambda ** (1/n_agents)``
                        (a ``gae_lambda`` is per sub-step: its credit decays n times per real step);
-``order``, ``team_reward``, ``include_state``, ``observation_mode``, ``share_actions``
+``order``, ``team_reward``, ``include_state``, ``observation_mode``, ``share_actions``, ``agent_id``
                        the :class:`~seqmarl.SequentialOptions` (a callable order or team
                        reward by import path, ``package.module:function``);
 ``callbacks``          a list of ``{dotted.path.Callback: {kwargs}}`` (or plain dotted paths);
