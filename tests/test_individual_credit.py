@@ -22,7 +22,7 @@ def own_reward_env(**kwargs):
                                                              for a in actions}, **kwargs)  # fmt: skip
 
 
-def hand_buffer(episode_starts, dones=False):
+def hand_buffer(episode_starts, dones=False, time_limit_at=None):
     """Two agents taking turns 0, 1, 0, 1 in one env; known values and own rewards."""
     buffer = IndividualCreditRolloutBuffer(4, spaces.Box(-1, 1, (2,)), spaces.Box(-1, 1, (1,)), gamma=GAMMA,
                                            gae_lambda=LAMBDA, n_envs=1)  # fmt: skip
@@ -34,6 +34,8 @@ def hand_buffer(episode_starts, dones=False):
     buffer.own_rewards[:, 0] = [10.0, 20.0, 30.0, 40.0]
     buffer.next_agents[:] = 0
     buffer.round_length = 2
+    if time_limit_at is not None:
+        buffer.time_limit_ends[time_limit_at, 0] = True
     buffer.compute_returns_and_advantage(th.tensor([[5.0]]), np.array([dones]))
     return buffer
 
@@ -54,6 +56,25 @@ def test_an_episode_start_ends_every_chain():
     buffer = hand_buffer([False, False, True, False], dones=True)
     # t=0, 1: the episode ended before the agents' next turns; t=2, 3: it ended after the rollout
     np.testing.assert_allclose(buffer.advantages[:, 0], [10 - 1.0, 20 - 2.0, 30 - 3.0, 40 - 4.0], rtol=1e-6)
+
+
+def test_a_time_limit_bootstraps_each_agent_on_its_last_turn():
+    buffer = hand_buffer([False, False, True, False], time_limit_at=1)  # the step of sample 1 hit the limit
+    g = GAMMA**2
+    a2, a3 = 30 + g * 5.0 - 3.0, 40 + g * 4.0 - 4.0  # the next episode, as without a time limit
+    # the agents' last turns of the first episode: their own values stand in, the trace stops
+    np.testing.assert_allclose(buffer.advantages[:, 0], [10 + g * 1.0 - 1.0, 20 + g * 2.0 - 2.0, a2, a3], rtol=1e-6)
+
+
+def test_the_callback_marks_time_limits():
+    env = SequentialEnv(own_reward_env(episode_length=2, truncate=True))
+    model = ppo(env)
+    model.learn(8, callback=IndividualCreditCallback())
+    # two-agent rounds, two rounds an episode: the episode's last sub-step is every fourth
+    np.testing.assert_array_equal(model.rollout_buffer.time_limit_ends[:, 0], [0, 0, 0, 1, 0, 0, 0, 1])
+    terminated = ppo(SequentialEnv(own_reward_env(episode_length=2)))
+    terminated.learn(8, callback=IndividualCreditCallback())
+    assert not terminated.rollout_buffer.time_limit_ends.any()
 
 
 def ppo(env, buffer_kwargs=None, n_steps=8):

@@ -27,9 +27,10 @@ This is not the sequential transformation's objective any more: an agent's advan
 what its action earns the others (the independent learners' credit, with the previous actions
 still visible). Use it where the agents' own rewards are aligned with the team's, as they are on
 LBF and RWARE; keep the team credit where they are not. Approximations, both at the edges of
-what a rollout holds: a time limit ends every agent's chain (SuperSuit's route treats it the
-same way), and an agent whose next turn falls after the rollout's end is bootstrapped with the
-value of its last turn (the agent that acts next gets SB3's ``last_values``).
+what an episode or a rollout holds: at a time limit (an episode truncated, not terminated) and
+for an agent whose next turn falls after the rollout's end, the value of the agent's last turn
+stands in for the value of its next one (the agent that acts next after the rollout gets SB3's
+``last_values``).
 """
 
 from __future__ import annotations
@@ -91,6 +92,8 @@ class IndividualCreditRolloutBuffer(RolloutBuffer):
         self.own_rewards = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
         #: the agent that acts at the observation after the rollout (SB3's ``last_values``)
         self.next_agents = np.full(self.n_envs, UNRECORDED, dtype=np.int64)
+        #: whether the episode ended at the sample's step by a time limit (truncated, not terminated)
+        self.time_limit_ends = np.zeros((self.buffer_size, self.n_envs), dtype=bool)
         #: sub-steps per round, for the bootstrap of an agent whose next turn is after the rollout
         self.round_length = 1
 
@@ -110,6 +113,9 @@ class IndividualCreditRolloutBuffer(RolloutBuffer):
             starts = self.episode_starts[:, env]
             # an episode start between two samples ends the chain: starts_after[t] counts starts in [t, size)
             starts_after = np.cumsum(starts[::-1])[::-1]
+            # the sample at whose step the episode in progress at t ends (size: after the rollout)
+            ends = np.append(starts[1:] > 0, bool(dones[env]))
+            next_end = np.minimum.accumulate(np.where(ends, np.arange(size), size)[::-1])[::-1]
             following: dict[int, tuple[int, float]] = {}  # agent -> (its next sample, its advantage)
             for t in range(size - 1, -1, -1):
                 agent = int(self.agents[t, env])
@@ -126,10 +132,13 @@ class IndividualCreditRolloutBuffer(RolloutBuffer):
                     advantage_next, k = 0.0, self.round_length
                     ended = ahead > 0 or bool(dones[env])
                     value_next = float(self.values[t, env])
+                bootstrap = not ended
+                if ended and self.time_limit_ends[next_end[t], env]:
+                    # cut by a time limit, not over: the value of this turn stands in for the next
+                    bootstrap, value_next, k = True, float(self.values[t, env]), self.round_length
                 discount, trace = self.gamma**k, self.gae_lambda**k
-                alive = 0.0 if ended else 1.0
-                delta = self.own_rewards[t, env] + discount * value_next * alive - self.values[t, env]
-                advantage = delta + discount * trace * alive * advantage_next
+                delta = self.own_rewards[t, env] + discount * value_next * bootstrap - self.values[t, env]
+                advantage = delta + discount * trace * (not ended) * advantage_next
                 self.advantages[t, env] = advantage
                 following[agent] = (t, advantage)
         self.returns = self.advantages + self.values
@@ -200,7 +209,9 @@ class IndividualCreditCallback(BaseCallback):
         buffer = self._buffer()
         position = buffer.pos
         buffer.agents[position] = self._next  # who acted at the observation SB3 is about to store
+        dones = self.locals["dones"]
         for env, info in enumerate(self.locals["infos"]):
+            buffer.time_limit_ends[position, env] = bool(dones[env]) and bool(info.get("TimeLimit.truncated", False))
             if info.get("round_end"):
                 rewards: Mapping[str, float] = info["agent_rewards"]
                 for t in range(int(self._round_start[env]), position + 1):
