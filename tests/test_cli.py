@@ -220,3 +220,29 @@ def test_a_team_trains_against_a_scripted_partner_from_the_yaml(tmp_path):
     assert enjoyed.returncode == 0 and last_json(enjoyed.stdout)["matrix_score"] == summary["matrix_score"]
     drawn = run_cli("plot", "--algo", "ppo", "--env", "matrix-climbing", "--matrix", cwd=tmp_path)
     assert drawn.returncode == 0, drawn.stderr
+
+
+def test_eval_stochastic_reaches_the_evaluation_and_the_search(tmp_path, monkeypatch):
+    from seqmarl.cli import main
+    from seqmarl.zoo import optimize as search
+
+    monkeypatch.chdir(tmp_path)
+    seen = {}
+
+    class Told(Exception):
+        pass
+
+    def capture(*args, **kwargs):
+        seen.update(kwargs["eval_callback_kwargs"])
+        raise Told  # nothing to train: only what the evaluation was told
+
+    monkeypatch.setattr("seqmarl.cli.commands.run_training", capture)
+    with pytest.raises(Told):
+        main(["train", "--algo", "ppo", "--env", "matrix-climbing", "--eval-stochastic"])
+    assert seen["deterministic"] is False
+    monkeypatch.setattr(search, "run_training", capture)
+    seen.clear()
+    with pytest.raises(Told):
+        main(["train", "--algo", "ppo", "--env", "matrix-climbing", "-optimize", "--n-trials", "1",
+              "--eval-stochastic"])  # fmt: skip
+    assert seen["deterministic"] is False and "trial" in seen

@@ -166,3 +166,24 @@ game:
     model = PPO(env=vec_env, device="cpu", **kwargs)
     assert isinstance(model.policy.features_extractor, ActionConditionedExtractor)
     assert model.rollout_buffer.tau == 0.9
+
+
+def test_an_individual_credit_entry_gets_its_callback_once(tmp_path):
+    from seqmarl.algos.individual_credit import IndividualCreditCallback
+
+    buffer = "rollout_buffer_class: seqmarl.algos.individual_credit.IndividualCreditRolloutBuffer"
+    folder = write(tmp_path, "ppo.yml", f"""
+bare: {{{buffer}}}
+listed:
+  {buffer}
+  callbacks: [seqmarl.algos.individual_credit.IndividualCreditCallback]
+plain: {{n_steps: 8}}
+""")  # fmt: skip
+    for entry in ("bare", "listed"):
+        callbacks = load_config("ppo", entry, config_dir=folder).callbacks
+        assert [type(c) for c in callbacks] == [IndividualCreditCallback]
+    # a trial's sampled callbacks replace the entry's: the buffer's callback comes back
+    schedule = {"seqmarl.zoo.callbacks.EntropyScheduleCallback": {"start": 0.1}}
+    trial = load_config("ppo", "listed", config_dir=folder, overrides={"callbacks": [schedule]})
+    assert sum(isinstance(c, IndividualCreditCallback) for c in trial.callbacks) == 1
+    assert load_config("ppo", "plain", config_dir=folder).callbacks == []

@@ -103,7 +103,14 @@ rware/rware-tiny-2ag-v2: &epymarl
   marl_gamma: 0.99
   # evaluated with sampled actions (EPyMARL's convention): the teacher's sampled actions as labels
   distill: {rollout: stochastic, n_samples: 50000, dagger_iterations: 3}
-lbf/Foraging-8x8-3p-3f-v3: *epymarl
+# LBF 3p: the starting point above, each agent credited with its own reward and no agent id, as
+# the 2-player entry below; 66 sub-steps a multiple of 3, so every rollout holds whole rounds
+lbf/Foraging-8x8-3p-3f-v3:
+  <<: *epymarl
+  n_steps: 66
+  rollout_buffer_class: seqmarl.algos.individual_credit.IndividualCreditRolloutBuffer
+  callbacks: [seqmarl.algos.individual_credit.IndividualCreditCallback]
+  agent_id: false
 
 # LBF 8x8-2p-3f, found with `seqmarl train --algo ppo --env lbf/Foraging-8x8-2p-3f-v3 -optimize
 # --n-trials 24 -n 100000 --eval-episodes 20 --n-evaluations 4 --n-startup-trials 8` (trial 8 of 18,
@@ -130,13 +137,17 @@ lbf/Foraging-8x8-2p-3f-v3:
   ent_coef: 0.05
   callbacks:
     - seqmarl.zoo.callbacks.EntropyScheduleCallback: {start: 0.05, end: 0.0, end_fraction: 1.0}
+    - seqmarl.algos.individual_credit.IndividualCreditCallback
   marl_gamma: 0.99
   order: random
   policy_kwargs:
     net_arch: [256, 256]
-  # the search's setting; tau 0.5 is PPO's own critic target (tests/test_optimistic.py)
-  rollout_buffer_class: seqmarl.algos.optimistic.ExpectileRolloutBuffer
-  rollout_buffer_kwargs: {tau: 0.5}
+  # each agent credited with its own reward (seqmarl.algos.individual_credit; the zoo adds its
+  # callback where an entry or a trial leaves it out), as the shared route trains; with the team credit (the search's plain critic) T-PPO
+  # scores 0.456 +- 0.028 with the agent id, 0.476 +- 0.096 without (suite.py tppo-team)
+  rollout_buffer_class: seqmarl.algos.individual_credit.IndividualCreditRolloutBuffer
+  # LBF's observation lists the observer first: no agent id, one function for both agents
+  agent_id: false
   # the teacher's sampled actions as labels (evaluated with sampled actions), then DAgger rounds
   distill: {rollout: stochastic, n_samples: 50000, dagger_iterations: 3}
 

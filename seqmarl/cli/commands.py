@@ -82,7 +82,10 @@ def train(args: argparse.Namespace) -> None:
                 initial_model=args.trained_agent,
                 interruption=interruption,
                 check_env=args.check_env,
-                eval_callback_kwargs={"max_episode_steps": args.max_episode_steps},
+                eval_callback_kwargs={
+                    "max_episode_steps": args.max_episode_steps,
+                    "deterministic": not args.eval_stochastic,
+                },
             )
         except UsageError:  # a run refused before training leaves no folder behind
             shutil.rmtree(run.path)
@@ -131,6 +134,7 @@ def optimize(args: argparse.Namespace, env_kwargs: dict[str, Any], overrides: di
         seed=args.seed,
         n_startup_trials=args.n_startup_trials,
         eval_episodes=args.eval_episodes,
+        eval_deterministic=not args.eval_stochastic,
         overrides=overrides,
         env_kwargs=env_kwargs,
         config_dir=args.conf,

@@ -67,6 +67,12 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--n-workers", type=int, default=0, help="worker processes of --vec-env sequential")
     p.add_argument("--eval-freq", type=int, default=1000, help="real env steps between evaluations (<=0: end only)")
     p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument(
+        "--eval-stochastic",
+        action="store_true",
+        help="evaluate (and score optuna trials) with sampled actions instead of greedy ones, as EPyMARL "
+        "evaluates actor-critic methods on LBF and RWARE",
+    )
     p.add_argument("--save-freq", type=int, default=-1, help="SB3 timesteps between checkpoints (<=0: none)")
     p.add_argument("-P", "--progress", action="store_true", help="show a progress bar")
     p.add_argument("-i", "--trained-agent", default=None, help="continue training a saved model or checkpoint zip")

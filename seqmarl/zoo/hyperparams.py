@@ -42,6 +42,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import LinearSchedule
 
+from seqmarl.algos.individual_credit import IndividualCreditCallback, IndividualCreditRolloutBuffer
 from seqmarl.algos.regularized_ppo import RegularizedPPO
 from seqmarl.sequential.env import transformed_gamma
 from seqmarl.sequential.options import SequentialOptions
@@ -250,6 +251,17 @@ def with_overrides(entry: dict[str, Any], overrides: dict[str, Any]) -> dict[str
     return {**{k: v for k, v in entry.items() if k not in replaced}, **overrides}
 
 
+def _add_buffer_callbacks(buffer_class: Any, callbacks: list[BaseCallback]) -> None:
+    """The callbacks a rollout buffer needs, where the entry leaves them out.
+
+    The individual-credit buffer learns who acted and what each agent earned from its callback: an
+    entry (or an optuna trial, whose sampled callbacks replace the entry's) need not list it.
+    """
+    if isinstance(buffer_class, type) and issubclass(buffer_class, IndividualCreditRolloutBuffer):
+        if not any(isinstance(c, IndividualCreditCallback) for c in callbacks):
+            callbacks.append(IndividualCreditCallback())
+
+
 def load_config(
     algo: str,
     env_id: str,
@@ -305,6 +317,7 @@ def load_config(
         if isinstance(entry.get(key), dict):
             entry[key] = _resolve_policy_kwargs(dict(entry[key]))
 
+    _add_buffer_callbacks(entry.get("rollout_buffer_class"), callbacks)
     accepted = accepted_arguments(algo_class) - {"env"}
     unknown = sorted(set(entry) - accepted)
     if unknown:

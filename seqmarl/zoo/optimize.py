@@ -184,6 +184,7 @@ class SearchSettings:
     :param seed: training seed of every trial, and the sampler's seed.
     :param n_startup_trials: random trials before TPE and before the median pruner acts.
     :param eval_episodes: episodes per evaluation.
+    :param eval_deterministic: score trials on greedy episodes (``False``: sampled actions).
     :param overrides: ``-params`` overrides applied under the sampled settings.
     :param env_kwargs: ``--env-kwargs``.
     :param config_dir: ``-conf``.
@@ -206,6 +207,7 @@ class SearchSettings:
     seed: int = 0
     n_startup_trials: int = 5
     eval_episodes: int = 10
+    eval_deterministic: bool = True
     overrides: dict[str, Any] = field(default_factory=dict)
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     config_dir: str | Path | None = None
@@ -270,7 +272,7 @@ def objective_fn(settings: SearchSettings) -> Any:
                 eval_episodes=settings.eval_episodes,
                 device=settings.device,
                 eval_callback_cls=TrialEvalCallback,
-                eval_callback_kwargs={"trial": trial},
+                eval_callback_kwargs={"trial": trial, "deterministic": settings.eval_deterministic},
             )
         except UsageError as exc:
             # A sampled combination the algorithm refuses: not a result, not a crash of the study.
