@@ -17,10 +17,14 @@ these budgets score at or below random), with the other mode shown beside it:
 ``shared-team``     the same, every agent trained on the team reward (EPyMARL's common reward)
                     instead of its own: where agents' rewards differ (LBF, RWARE, MPE's local
                     terms) it tells the credit signal apart from the transformation
+``shared-id``       the same as ``shared`` with the agent's one-hot id appended (SuperSuit's
+                    ``agent_indicator``), as T-PPO's observation has it unless ``agent_id=False``
 ``shared-bootstrap`` the same as ``shared`` with time limits told to SB3 (``TimeLimit.truncated``):
                     SuperSuit's route ends the value at a time limit, seqmarl's envs bootstrap it
 ``tppo-terminal``   T-PPO with time limits as terminal states (SB3 told no done is a truncation), as
                     SuperSuit's route treats them: the converse of ``shared-bootstrap``
+``tppo-team``       T-PPO with the team credit, where the zoo entry trains with individual credit
+                    (:mod:`seqmarl.algos.individual_credit`, ``credit="team"``: plain PPO)
 ``noshare``         T-PPO with ``share_actions=False`` (the agents do not see the previous actions)
 ``distilled``       the zoo-entry T-PPO distilled into decentralized per-agent policies
 
@@ -69,6 +73,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from shared_policy import homogenize, shared_policy_act, shared_policy_vec_env, team_reward_env
 
 from seqmarl import AgentAttentionExtractor, distill, evaluate_decentralized, evaluate_joint
+from seqmarl.algos.individual_credit import IndividualCreditCallback
 from seqmarl.envs.families import NATIVE_BATCHES, make_family_batch
 from seqmarl.evaluation import WinRate, play_episodes
 from seqmarl.joint import JointPolicy
@@ -80,8 +85,8 @@ from seqmarl.zoo.hyperparams import load_entry_or_default
 #: ``--conf``: the zoo YAML (a folder of ``<algo>.yml`` or one file, as ``seqmarl train -conf``);
 #: ``None`` is seqmarl's ``zoo_configs``
 CONFIG: Path | None = None
-METHODS = ("tppo", "tppo-attention", "tdqn", "shared", "shared-team", "shared-bootstrap", "tppo-terminal", "noshare",
-           "distilled")  # fmt: skip
+METHODS = ("tppo", "tppo-attention", "tdqn", "shared", "shared-team", "shared-id", "shared-bootstrap", "tppo-terminal",
+           "tppo-team", "noshare", "distilled")  # fmt: skip
 EVAL_SEED = 10_000
 #: the evaluation with sampled actions: its ``Task.eval_policy`` name and its result.json field
 STOCHASTIC = "stochastic"
@@ -267,7 +272,7 @@ def seqmarl_algo(run: Run) -> tuple[str, dict[str, Any]]:
     """
     algo = "dqn" if run.method == "tdqn" else run.task.algo
     overrides: dict[str, Any] = {}
-    if run.method in ("tppo", "tppo-attention", "tppo-terminal", "noshare"):
+    if run.method in ("tppo", "tppo-attention", "tppo-terminal", "tppo-team", "noshare"):
         written = entry_policy_kwargs(algo, run.task.env_id)
         network = {k: v for k, v in written.items() if k not in EXTRACTOR_KEYS}
         overrides["policy_kwargs"] = network  # MLP, whatever extractor the zoo entry names
@@ -276,8 +281,15 @@ def seqmarl_algo(run: Run) -> tuple[str, dict[str, Any]]:
             overrides["policy_kwargs"] = {**network, "features_extractor_class": AgentAttentionExtractor,
                                           **({"features_extractor_kwargs": extractor_kwargs} if extractor_kwargs
                                              else {})}  # fmt: skip
+            overrides["agent_id"] = True  # the extractor's queries are made from the acting agent's id
     if run.method == "noshare":
         overrides["share_actions"] = False
+    if run.method == "tppo-team":
+        written = load_entry_or_default(algo, run.task.env_id, CONFIG)[1]
+        if not str(written.get("rollout_buffer_class", "")).endswith("IndividualCreditRolloutBuffer"):
+            raise ValueError(f"{run.task.env_id}: the zoo entry trains with the team credit already; tppo-team "
+                             "is the same run as tppo.")  # fmt: skip
+        overrides["rollout_buffer_kwargs"] = {**(written.get("rollout_buffer_kwargs") or {}), "credit": "team"}
     return algo, overrides
 
 
@@ -342,13 +354,19 @@ def build_shared(run: Run) -> Trainer:
     config, env_kwargs = resolve_config(run.task.algo, run.task.env_id, {"policy_kwargs": network},
                                         run.task.env_kwargs, CONFIG)  # fmt: skip
 
-    def env_fn() -> Any:
-        env = make_env(run.task.env_id, env_kwargs, config.parallel_wrappers)
-        return team_reward_env(env, run.task.team_reward) if run.method == "shared-team" else env
+    def raw_env() -> Any:
+        return make_env(run.task.env_id, env_kwargs, config.parallel_wrappers)
 
-    # evaluated without black death: it drops the infos of the last step (SMAX's battle_won), and
-    # departed agents do not act in the raw env anyway
-    eval_env = homogenize(env_fn(), [w for w in run.task.shared_wrappers if w != "black_death"])
+    def env_fn() -> Any:  # the training env: shared-team learns from the team reward
+        return team_reward_env(raw_env(), run.task.team_reward) if run.method == "shared-team" else raw_env()
+
+    # evaluated on the raw env's rewards, as every method (a team-reward env would count a summed
+    # team reward once per agent), and without black death: it drops the infos of the last step
+    # (SMAX's battle_won), and departed agents do not act in the raw env anyway
+    wrappers = run.task.shared_wrappers
+    if run.method == "shared-id" and "agent_indicator" not in wrappers:
+        wrappers = (*wrappers, "agent_indicator")
+    eval_env = homogenize(raw_env(), [w for w in wrappers if w != "black_death"])
     n_agents = len(eval_env.possible_agents)
     kwargs = dict(config.model_kwargs)
     kwargs.pop("rollout_buffer_class", None)
@@ -357,7 +375,7 @@ def build_shared(run: Run) -> Trainer:
     kwargs["gamma"] = float(kwargs.get("gamma", 0.99)) ** n_agents
     kwargs["gae_lambda"] = float(kwargs.get("gae_lambda", 0.95)) ** n_agents
     kwargs["n_steps"] = max(int(kwargs.get("n_steps", 2048)) // n_agents, 1)
-    vec_env = VecMonitor(shared_policy_vec_env(env_fn, config.n_envs, run.task.shared_wrappers,
+    vec_env = VecMonitor(shared_policy_vec_env(env_fn, config.n_envs, wrappers,
                                                time_limits=run.method == "shared-bootstrap"))  # fmt: skip
     model = config.algo_class(env=vec_env, seed=run.seed, device="cpu", verbose=0, **kwargs)
     options = SequentialOptions(team_reward=cast(Any, run.task.team_reward))
@@ -369,12 +387,14 @@ def build_shared(run: Run) -> Trainer:
                                          EVAL_SEED, episode_end_callback=wins)  # fmt: skip
         return returns, lengths, wins.rate
 
+    # T-PPO's own pieces stay with T-PPO: the shared route is SB3's PPO and its rollout buffer
+    callbacks = [c for c in config.callbacks if not isinstance(c, IndividualCreditCallback)]
     info = {"algo": run.task.algo, "n_steps": kwargs["n_steps"], "gamma": kwargs["gamma"],
             "gae_lambda": kwargs["gae_lambda"],
-            "wrappers": list(run.task.shared_wrappers)}  # fmt: skip
+            "wrappers": list(wrappers)}  # fmt: skip
     # every slot steps once per real step
-    return Trainer(model, vec_env, evaluate, lambda _: int(model.num_timesteps) // n_agents, n_agents,
-                   list(config.callbacks), info)  # fmt: skip
+    return Trainer(model, vec_env, evaluate, lambda _: int(model.num_timesteps) // n_agents, n_agents, callbacks,
+                   info)  # fmt: skip
 
 
 def train(run: Run, trainer: Trainer) -> dict[str, Any]:
@@ -561,8 +581,13 @@ def compare(folder: Path, rows: dict[str, Any], zoo: str, random: float | None, 
     if zoo in rows and "distilled" in rows:
         gap = rows[zoo]["mean"] - rows["distilled"]["mean"]
         span = rows[zoo]["mean"] - (random or 0.0)
-        # normalised by T-PPO's gain over random: undefined where T-PPO is not above random
-        entry["distill_gap"] = gap / span if random is not None and span > 1e-9 else None
+        episodes = [r for p in sorted((folder / zoo).glob("*/result.json"))
+                    for r in (final_of(json.loads(p.read_text()), mode) or {}).get("returns", [])]  # fmt: skip
+        resolution = 2 * float(np.std(episodes) / np.sqrt(len(episodes))) if episodes else 0.0
+        # normalised by T-PPO's gain over random: undefined where T-PPO is not above random by more
+        # than two standard errors of its mean return (RWARE: one delivery in 15 episodes), where the
+        # ratio would be noise
+        entry["distill_gap"] = gap / span if random is not None and span > max(resolution, 1e-9) else None
         # paired: teacher and student play the same evaluation episodes (same seeds), so the
         # per-episode differences are free of the episodes' own spread
         pairs = []
@@ -642,8 +667,10 @@ def markdown_table(table: dict[str, Any]) -> str:
     it was measured (in italics: the verdict and gap the targets do not read).
     """
     names = {"tppo": "T-PPO", "tppo-attention": "T-PPO + attention", "tdqn": "T-DQN", "shared": "shared PPO",
-             "shared-team": "shared PPO, team reward", "shared-bootstrap": "shared PPO, time limits bootstrapped",
-             "tppo-terminal": "T-PPO, time limits terminal", "noshare": "no shared actions",
+             "shared-team": "shared PPO, team reward", "shared-id": "shared PPO + agent id",
+             "shared-bootstrap": "shared PPO, time limits bootstrapped",
+             "tppo-terminal": "T-PPO, time limits terminal", "tppo-team": "T-PPO, team credit",
+             "noshare": "no shared actions",
              "distilled": "distilled T-PPO"}  # fmt: skip
     lines = ["| task | evaluation | real steps | random | " + " | ".join(names[m] for m in METHODS)
              + " | zoo T-PPO vs shared | distilled gap | wall ratio |", "|---" * (len(METHODS) + 7) + "|"]  # fmt: skip

@@ -11,8 +11,8 @@ round) on the team reward of the last sub-step. :class:`IndividualCreditRolloutB
 along each agent's own chain instead (its sub-step of one round, then its sub-step of the
 next), on that agent's reward of the real step, discounted by ``gamma ** k`` and ``gae_lambda
 ** k`` for the ``k`` sub-steps between two turns (one real step's discount and lambda); the
-critic, which sees the acting agent's id, learns each agent's own return. The agents still see
-the previous actions; only the credit changes. :class:`IndividualCreditCallback` gives the
+critic learns each agent's own return from that agent's sub-step observation. The agents still
+see the previous actions; only the credit changes. :class:`IndividualCreditCallback` gives the
 buffer what SB3 does not pass it: which agent acted at each sample (the env's ``acting_agent``)
 and the agents' rewards at the end of each round (``info["agent_rewards"]`` of the sequential
 env). The policy loss, clipping and everything else are SB3's PPO, unmodified;
@@ -25,12 +25,13 @@ env). The policy loss, clipping and everything else are SB3's PPO, unmodified;
 
 This is not the sequential transformation's objective any more: an agent's advantage leaves out
 what its action earns the others (the independent learners' credit, with the previous actions
-still visible). Use it where the agents' own rewards are aligned with the team's, as they are on
-LBF and RWARE; keep the team credit where they are not. Approximations, both at the edges of
-what an episode or a rollout holds: at a time limit (an episode truncated, not terminated) and
-for an agent whose next turn falls after the rollout's end, the value of the agent's last turn
-stands in for the value of its next one (the agent that acts next after the rollout gets SB3's
-``last_values``).
+still visible). Use it where the agents' own rewards are aligned with the team's, as on LBF
+(T-PPO, sampled actions, 3 seeds: 0.705 instead of 0.476 on 2 players, 0.594 instead of 0.315 on
+3; ``benchmarks/results/suite_lbf_credit_attempts.jsonl``); keep the team credit where they are
+not. Approximations, both at the edges of what an episode or a rollout holds: at a time limit
+(an episode truncated, not terminated) and for an agent whose next turn falls after the
+rollout's end, the value of the agent's last turn stands in for the value of its next one (the
+agent that acts next after the rollout gets SB3's ``last_values``).
 """
 
 from __future__ import annotations

@@ -95,7 +95,8 @@ class SequentialOptions:
     :param agent_id: show the acting agent's one-hot id. ``False`` leaves it out where the own
         observation already says who acts and the agents are alike (LBF's observations list the
         observer first): one shared function for every agent instead of one per id (on LBF 2p
-        the id cost the shared-policy route 0.2 of its 0.75 return, benchmarks/suite.py).
+        SuperSuit's shared-policy PPO scores 0.585 with the id appended, 0.753 without:
+        benchmarks/suite.py, ``shared-id``).
     """
 
     order: Order = "fixed"
