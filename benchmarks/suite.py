@@ -428,14 +428,18 @@ def timing(task_name: str, repeats: int, rollouts: int) -> dict[str, Any]:
         trainers = {m: (build_seqmarl if m != "shared" else build_shared)(Run(Path(tmp), task_name, m, 0))
                     for m in methods}  # fmt: skip
         per_step: dict[str, list[float]] = {m: [] for m in trainers}
-        for trainer in trainers.values():
-            trainer.model.learn(trainer.model.n_steps * trainer.vec_env.num_envs)  # warm-up
+        for trainer in trainers.values():  # with the run's callbacks: their cost is the method's
+            trainer.model.learn(trainer.model.n_steps * trainer.vec_env.num_envs, callback=trainer.callbacks)  # warm-up
         for _ in range(repeats):
             for method, trainer in trainers.items():
                 model = trainer.model
                 before = trainer.real_steps_of(None)
                 start = time.perf_counter()
-                model.learn(rollouts * model.n_steps * trainer.vec_env.num_envs, reset_num_timesteps=False)
+                model.learn(
+                    rollouts * model.n_steps * trainer.vec_env.num_envs,
+                    callback=trainer.callbacks,
+                    reset_num_timesteps=False,
+                )
                 per_step[method].append((time.perf_counter() - start) / (trainer.real_steps_of(None) - before))
         for trainer in trainers.values():
             trainer.vec_env.close()

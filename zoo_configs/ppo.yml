@@ -104,27 +104,30 @@ rware/rware-tiny-2ag-v2: &epymarl
   # evaluated with sampled actions (EPyMARL's convention): the teacher's sampled actions as labels
   distill: {rollout: stochastic, n_samples: 50000, dagger_iterations: 3}
 # LBF 3p: the starting point above, each agent credited with its own reward and no agent id, as
-# the 2-player entry below; 66 sub-steps a multiple of 3, so every rollout holds whole rounds
+# the 2-player entry below; 66 sub-steps a multiple of 3, so every rollout holds whole rounds.
+# benchmarks/suite.py, 150,000 real steps, 3 seeds, sampled actions: 0.594 +- 0.118 against the
+# shared route's 0.682 +- 0.119 (a tie); with the team credit 0.315 +- 0.020.
 lbf/Foraging-8x8-3p-3f-v3:
   <<: *epymarl
+  n_timesteps: 450000  # 150,000 real steps, the suite's budget
   n_steps: 66
   rollout_buffer_class: seqmarl.algos.individual_credit.IndividualCreditRolloutBuffer
   callbacks: [seqmarl.algos.individual_credit.IndividualCreditCallback]
   agent_id: false
 
-# LBF 8x8-2p-3f, found with `seqmarl train --algo ppo --env lbf/Foraging-8x8-2p-3f-v3 -optimize
-# --n-trials 24 -n 100000 --eval-episodes 20 --n-evaluations 4 --n-startup-trials 8` (trial 8 of 18,
-# benchmarks/results/tune_lbf-2p/; the search scored greedy episodes), without the search's
-# attention extractor (4 heads, latent 16). benchmarks/suite.py, 49,504 real steps, 3 seeds, sampled
-# actions (EPyMARL's convention): this MLP 0.456 +- 0.028, with the extractor 0.303 +- 0.038, at
-# 1.01x the shared route's wall time per real step instead of 1.55x (suite.py --timing); greedy,
-# every method stays below random (0.202) at this budget. The shared-policy route with these
-# settings scores 0.753 +- 0.089: T-PPO loses here (README, "Real-env families"). The learning-rate
-# and entropy schedules span n_timesteps: keep them together. Its cost: ~4x the CPU per real step
-# of the entry above (10 epochs of batch 64, 256 x 256).
+# LBF 8x8-2p-3f, PPO settings found with `seqmarl train --algo ppo --env lbf/Foraging-8x8-2p-3f-v3
+# -optimize --n-trials 24 -n 100000 --eval-episodes 20 --n-evaluations 4 --n-startup-trials 8`
+# (trial 8 of 18, benchmarks/results/tune_lbf-2p/; that search scored greedy episodes and the team
+# credit), without its attention extractor, with individual credit and no agent id.
+# benchmarks/suite.py, 3 seeds, sampled actions (EPyMARL's convention): 0.893 +- 0.009 at 150,000
+# real steps against the shared route's 0.731 +- 0.054 (0.705 +- 0.152 vs 0.753 +- 0.089 at
+# 49,504); with the team credit 0.476 +- 0.096 at 49,504 (0.456 +- 0.028 with the agent id, the
+# attention extractor 0.303). README, "Real-env families". The learning-rate and entropy schedules
+# span n_timesteps: keep them together. Its cost: ~4x the CPU per real step of the entry above
+# (10 epochs of batch 64, 256 x 256).
 lbf/Foraging-8x8-2p-3f-v3:
   team_reward: sum
-  n_timesteps: 100000  # 50,000 real steps
+  n_timesteps: 300000  # 150,000 real steps, the suite's budget
   n_envs: 16
   n_steps: 32
   batch_size: 64
@@ -142,9 +145,8 @@ lbf/Foraging-8x8-2p-3f-v3:
   order: random
   policy_kwargs:
     net_arch: [256, 256]
-  # each agent credited with its own reward (seqmarl.algos.individual_credit; the zoo adds its
-  # callback where an entry or a trial leaves it out), as the shared route trains; with the team credit (the search's plain critic) T-PPO
-  # scores 0.456 +- 0.028 with the agent id, 0.476 +- 0.096 without (suite.py tppo-team)
+  # each agent credited with its own reward, as the shared route trains (the zoo adds the
+  # buffer's callback where an entry or an optuna trial leaves it out)
   rollout_buffer_class: seqmarl.algos.individual_credit.IndividualCreditRolloutBuffer
   # LBF's observation lists the observer first: no agent id, one function for both agents
   agent_id: false
@@ -186,6 +188,9 @@ mamujoco/HalfCheetah-6x1:
   learning_rate: 3.0e-4
   marl_gae_lambda: 0.95  # per real step (gae_lambda = 0.95 ** (1/n) per sub-step)
   marl_gamma: 0.99
-  # a 256 x 256 student on 100,000 decisions (suite, 33,000 real steps: 41 % of the teacher's gain
-  # over random lost, 57 % with 64 x 64 on 50,000, 42 % with squared error; agreement > 0.97 in all)
-  distill: {n_samples: 100000, dagger_iterations: 3, net_arch: [256, 256]}
+  # one 256 x 256 student per joint (shared: false) on 100,000 decisions and 3 DAgger rounds. One
+  # network for all six joints with their ids lost 60 % of the teacher's gain over random (suite,
+  # 100,000 real steps; a student of seed 1 fell over: -520 vs its teacher's 130, -634 with 6
+  # DAgger rounds, +540 with a network per joint); at 33,000 real steps 41 % (57 % with 64 x 64 on
+  # 50,000, 42 % with squared error)
+  distill: {n_samples: 100000, dagger_iterations: 3, net_arch: [256, 256], shared: false}
