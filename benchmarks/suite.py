@@ -73,7 +73,6 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from shared_policy import homogenize, shared_policy_act, shared_policy_vec_env, team_reward_env
 
 from seqmarl import AgentAttentionExtractor, distill, evaluate_decentralized, evaluate_joint
-from seqmarl.algos.individual_credit import IndividualCreditCallback
 from seqmarl.envs.families import NATIVE_BATCHES, make_family_batch
 from seqmarl.evaluation import WinRate, play_episodes
 from seqmarl.joint import JointPolicy
@@ -388,7 +387,8 @@ def build_shared(run: Run) -> Trainer:
         return returns, lengths, wins.rate
 
     # T-PPO's own pieces stay with T-PPO: the shared route is SB3's PPO and its rollout buffer
-    callbacks = [c for c in config.callbacks if not isinstance(c, IndividualCreditCallback)]
+    needed = tuple(getattr(config.model_kwargs.get("rollout_buffer_class"), "required_callbacks", ()))
+    callbacks = [c for c in config.callbacks if not isinstance(c, needed)]
     info = {"algo": run.task.algo, "n_steps": kwargs["n_steps"], "gamma": kwargs["gamma"],
             "gae_lambda": kwargs["gae_lambda"],
             "wrappers": list(wrappers)}  # fmt: skip

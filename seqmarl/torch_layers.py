@@ -138,7 +138,7 @@ class AgentAttentionExtractor(BaseFeaturesExtractor):
                 "This SequentialEnv hides the previous agents' actions (share_actions=False): there is "
                 "nothing to attend over. Use share_actions=True, or the default MlpPolicy for the baseline."
             )
-        if "agent_id" not in layout.parts:
+        if not layout.agent_id:
             raise ValueError(
                 "This SequentialEnv leaves the acting agent's id out (agent_id=False), which the attention "
                 "extractor's queries are made from: use agent_id=True, or the default MlpPolicy."
@@ -272,7 +272,7 @@ class ActionConditionedExtractor(BaseFeaturesExtractor):
                 "image observations use AgentAttentionExtractor (a CNN, then attention) or MultiInputPolicy."
             )
         n = layout.n_agents
-        context = 1 + (n if "agent_id" in layout.parts else 0) + (n * layout.slot_dim if layout.share_actions else 0)
+        context = 1 + n * layout.agent_id + (n * layout.slot_dim if layout.share_actions else 0)
         super().__init__(observation_space, features_dim=layout.obs_dim + layout.own_obs_dim * context)
         self.layout = layout
 
@@ -288,7 +288,7 @@ class ActionConditionedExtractor(BaseFeaturesExtractor):
             flat = observations
         parts = self.layout.split(flat)
         own = parts["observation"]
-        context = [th.ones_like(own[:, :1])] + ([parts["agent_id"]] if "agent_id" in parts else [])
+        context = [th.ones_like(own[:, :1])] + ([parts["agent_id"]] if self.layout.agent_id else [])
         if "slots" in parts:
             context.append(parts["slots"].flatten(1))
         outer = own.unsqueeze(2) * th.cat(context, dim=1).unsqueeze(1)

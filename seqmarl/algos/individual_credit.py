@@ -42,11 +42,11 @@ from typing import Any, Literal
 
 import numpy as np
 import torch as th
-from gymnasium import spaces
 from sb3_contrib.common.maskable.buffers import MaskableDictRolloutBuffer, MaskableRolloutBuffer
-from stable_baselines3.common.buffers import DictRolloutBuffer, RolloutBuffer
+from stable_baselines3.common.buffers import DictRolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 
+from seqmarl.algos.buffer_variants import VariantRolloutBuffer
 from seqmarl.sequential.vec_env import sequential_parts
 
 Credit = Literal["individual", "team"]
@@ -55,7 +55,7 @@ Credit = Literal["individual", "team"]
 UNRECORDED = -1
 
 
-class IndividualCreditRolloutBuffer(RolloutBuffer):
+class IndividualCreditRolloutBuffer(VariantRolloutBuffer):
     """SB3 ``RolloutBuffer`` whose GAE follows each agent's own turns on its own reward.
 
     Pass it to PPO, A2C or MaskablePPO as ``rollout_buffer_class`` and
@@ -68,16 +68,6 @@ class IndividualCreditRolloutBuffer(RolloutBuffer):
     :param args: forwarded to the buffer (SB3's ``buffer_size, observation_space, action_space``...).
     :param kwargs: forwarded to the buffer.
     """
-
-    def __new__(cls, buffer_size: int, observation_space: spaces.Space, action_space: spaces.Space, *args: Any,
-                **kwargs: Any) -> IndividualCreditRolloutBuffer:  # fmt: skip
-        if cls is IndividualCreditRolloutBuffer:
-            maskable = isinstance(action_space, spaces.Discrete | spaces.MultiDiscrete | spaces.MultiBinary)
-            if isinstance(observation_space, spaces.Dict):
-                cls = MaskableIndividualCreditDictRolloutBuffer if maskable else IndividualCreditDictRolloutBuffer
-            elif maskable:
-                cls = MaskableIndividualCreditRolloutBuffer
-        return super().__new__(cls)
 
     def __init__(self, *args: Any, credit: Credit = "individual", **kwargs: Any) -> None:
         if credit not in ("individual", "team"):
@@ -231,3 +221,11 @@ class IndividualCreditCallback(BaseCallback):
                 "(rounds with departures can still straddle rollouts).",
                 stacklevel=2,
             )
+
+
+IndividualCreditRolloutBuffer.variants = {
+    (True, False): IndividualCreditDictRolloutBuffer,
+    (False, True): MaskableIndividualCreditRolloutBuffer,
+    (True, True): MaskableIndividualCreditDictRolloutBuffer,
+}
+IndividualCreditRolloutBuffer.required_callbacks = (IndividualCreditCallback,)

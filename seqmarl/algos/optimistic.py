@@ -31,12 +31,13 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from gymnasium import spaces
 from sb3_contrib.common.maskable.buffers import MaskableDictRolloutBuffer, MaskableRolloutBuffer
-from stable_baselines3.common.buffers import DictRolloutBuffer, RolloutBuffer
+from stable_baselines3.common.buffers import DictRolloutBuffer
+
+from seqmarl.algos.buffer_variants import VariantRolloutBuffer
 
 
-class ExpectileRolloutBuffer(RolloutBuffer):
+class ExpectileRolloutBuffer(VariantRolloutBuffer):
     """SB3 ``RolloutBuffer`` whose value targets are the ``tau``-expectile regression targets.
 
     Pass it to PPO, A2C or MaskablePPO as ``rollout_buffer_class`` (``rollout_buffer_kwargs``
@@ -50,16 +51,6 @@ class ExpectileRolloutBuffer(RolloutBuffer):
     :param args: forwarded to the buffer (SB3's ``buffer_size, observation_space, action_space``...).
     :param kwargs: forwarded to the buffer.
     """
-
-    def __new__(cls, buffer_size: int, observation_space: spaces.Space, action_space: spaces.Space, *args: Any,
-                **kwargs: Any) -> ExpectileRolloutBuffer:  # fmt: skip
-        if cls is ExpectileRolloutBuffer:
-            maskable = isinstance(action_space, spaces.Discrete | spaces.MultiDiscrete | spaces.MultiBinary)
-            if isinstance(observation_space, spaces.Dict):
-                cls = MaskableExpectileDictRolloutBuffer if maskable else ExpectileDictRolloutBuffer
-            elif maskable:
-                cls = MaskableExpectileRolloutBuffer
-        return super().__new__(cls)
 
     def __init__(self, *args: Any, tau: float = 0.97, **kwargs: Any) -> None:
         if not 0.5 <= tau < 1.0:
@@ -83,3 +74,10 @@ class MaskableExpectileRolloutBuffer(ExpectileRolloutBuffer, MaskableRolloutBuff
 
 class MaskableExpectileDictRolloutBuffer(ExpectileRolloutBuffer, MaskableDictRolloutBuffer):
     """:class:`ExpectileRolloutBuffer` for dict observations that also stores action masks."""
+
+
+ExpectileRolloutBuffer.variants = {
+    (True, False): ExpectileDictRolloutBuffer,
+    (False, True): MaskableExpectileRolloutBuffer,
+    (True, True): MaskableExpectileDictRolloutBuffer,
+}

@@ -64,6 +64,8 @@ class SequentialEncoder:
         independent-learners baseline: one shared policy that sees only its own observation and id.
     :param observation_mode: ``"flat"`` (a ``Box``, for ``"MlpPolicy"``) or ``"dict"`` (a ``Dict``
         keyed by the layout names, for ``"MultiInputPolicy"`` and custom extractors).
+    :param agent_id: include the acting agent's one-hot id (``False``: alike agents whose own
+        observation says who acts).
     """
 
     def __init__(

@@ -52,6 +52,11 @@ class ObservationLayout:
         return stop - start
 
     @property
+    def agent_id(self) -> bool:
+        """Whether observations hold the acting agent's one-hot id (``agent_id=True``)."""
+        return "agent_id" in self.parts
+
+    @property
     def share_actions(self) -> bool:
         """Whether observations hold the previous-action slots."""
         return "slots" in self.parts

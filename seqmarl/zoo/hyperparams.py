@@ -42,7 +42,6 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import LinearSchedule
 
-from seqmarl.algos.individual_credit import IndividualCreditCallback, IndividualCreditRolloutBuffer
 from seqmarl.algos.regularized_ppo import RegularizedPPO
 from seqmarl.sequential.env import transformed_gamma
 from seqmarl.sequential.options import SequentialOptions
@@ -252,14 +251,14 @@ def with_overrides(entry: dict[str, Any], overrides: dict[str, Any]) -> dict[str
 
 
 def _add_buffer_callbacks(buffer_class: Any, callbacks: list[BaseCallback]) -> None:
-    """The callbacks a rollout buffer needs, where the entry leaves them out.
+    """The callbacks a rollout buffer needs (its ``required_callbacks``), where the entry leaves them out.
 
-    The individual-credit buffer learns who acted and what each agent earned from its callback: an
-    entry (or an optuna trial, whose sampled callbacks replace the entry's) need not list it.
+    E.g. the individual-credit buffer learns who acted and what each agent earned from its
+    callback: an entry (or an optuna trial, whose sampled callbacks replace the entry's) need not list it.
     """
-    if isinstance(buffer_class, type) and issubclass(buffer_class, IndividualCreditRolloutBuffer):
-        if not any(isinstance(c, IndividualCreditCallback) for c in callbacks):
-            callbacks.append(IndividualCreditCallback())
+    for needed in getattr(buffer_class, "required_callbacks", ()):
+        if not any(isinstance(c, needed) for c in callbacks):
+            callbacks.append(needed())
 
 
 def load_config(
