@@ -111,8 +111,7 @@ lbf/Foraging-8x8-3p-3f-v3:
   <<: *epymarl
   n_timesteps: 450000  # 150,000 real steps, the suite's budget
   n_steps: 66
-  rollout_buffer_class: seqmarl.algos.individual_credit.IndividualCreditRolloutBuffer
-  callbacks: [seqmarl.algos.individual_credit.IndividualCreditCallback]
+  rollout_buffer_class: seqmarl.algos.individual_credit.IndividualCreditRolloutBuffer  # + its callback
   agent_id: false
 
 # LBF 8x8-2p-3f, PPO settings found with `seqmarl train --algo ppo --env lbf/Foraging-8x8-2p-3f-v3
@@ -140,7 +139,6 @@ lbf/Foraging-8x8-2p-3f-v3:
   ent_coef: 0.05
   callbacks:
     - seqmarl.zoo.callbacks.EntropyScheduleCallback: {start: 0.05, end: 0.0, end_fraction: 1.0}
-    - seqmarl.algos.individual_credit.IndividualCreditCallback
   marl_gamma: 0.99
   order: random
   policy_kwargs:

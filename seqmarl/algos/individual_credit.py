@@ -59,7 +59,7 @@ class IndividualCreditRolloutBuffer(VariantRolloutBuffer):
     """SB3 ``RolloutBuffer`` whose GAE follows each agent's own turns on its own reward.
 
     Pass it to PPO, A2C or MaskablePPO as ``rollout_buffer_class`` and
-    :class:`IndividualCreditCallback` to ``learn`` (the zoo: add it to ``callbacks``); the buffer
+    :class:`IndividualCreditCallback` to ``learn`` (``seqmarl train`` and the zoo add it); the buffer
     built is the one the algorithm needs (dict observations, sb3-contrib's maskable buffers for
     discrete actions), as for :class:`~seqmarl.algos.ExpectileRolloutBuffer`.
 
@@ -95,8 +95,7 @@ class IndividualCreditRolloutBuffer(VariantRolloutBuffer):
         if np.any(self.agents == UNRECORDED):
             raise RuntimeError(
                 "IndividualCreditRolloutBuffer does not know which agent acted at each sample: pass "
-                "`callback=IndividualCreditCallback()` to learn() (in a zoo entry, add "
-                "seqmarl.algos.individual_credit.IndividualCreditCallback to `callbacks`)."
+                "`callback=IndividualCreditCallback()` to learn() (seqmarl train and the zoo's configs add it)."
             )
         last = last_values.clone().cpu().numpy().flatten()
         size = self.buffer_size
