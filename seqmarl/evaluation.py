@@ -16,7 +16,7 @@ from seqmarl.sequential.env import SequentialEnv
 from seqmarl.sequential.options import SequentialOptions
 from seqmarl.sequential.parallel import as_parallel_env
 from seqmarl.sequential.round import live_agents
-from seqmarl.sequential.teams import learner_agents, learner_rewards, other_actions
+from seqmarl.sequential.teams import learner_agents, learner_rewards, other_actions, others_generator
 from seqmarl.sequential.vec_env import SequentialVecEnv
 
 #: ``act(observations) -> {agent: action}``: a deterministic joint policy, as an exact scorer takes it
@@ -130,9 +130,10 @@ def play_episodes(
     """
     returns: list[float] = []
     lengths: list[int] = []
-    rng = np.random.default_rng(seed)  # the other team's random actions (options.learners)
     for episode in range(n_episodes):
-        observations, infos = par_env.reset(seed=None if seed is None else seed + episode)
+        episode_seed = None if seed is None else seed + episode
+        observations, infos = par_env.reset(seed=episode_seed)
+        rng = others_generator(episode_seed)  # the other team's random actions (options.learners)
         live = live_agents(possible_agents, par_env.agents)
         total, length = 0.0, 0
         while live:
@@ -253,13 +254,13 @@ def _batch_episodes(
         raise ValueError(f"The vec env's agents {batch.spec.possible_agents} differ from the policy's {list(agents)}.")
     copies = list(range(batch.num_envs))
     spaces = batch.spec.action_spaces
-    rng = np.random.default_rng(seed)  # the other team's random actions (options.learners)
     returns: list[float] = []
     lengths: list[int] = []
     while len(returns) < n:
         first = len(returns)
         seeds = [None if seed is None else seed + first + i for i in copies]
         results: list[Any] = batch.reset(copies, seeds, [None] * len(copies), with_state)
+        rngs = [others_generator(s) for s in seeds]  # the other team's random actions, episode by episode
         live = [live_agents(agents, r.agents) for r in results]
         totals, steps = [0.0] * len(copies), [0] * len(copies)
         while any(live):
@@ -270,7 +271,7 @@ def _batch_episodes(
             )  # fmt: skip
             for i, joint in zip(active, joints, strict=True):
                 joint.update(other_actions(options, spaces.__getitem__, results[i].agents, results[i].observations,
-                                           results[i].infos, rng))  # fmt: skip
+                                           results[i].infos, rngs[i]))  # fmt: skip
             for i, result in zip(active, batch.step(active, joints, with_state), strict=True):
                 results[i] = result
                 steps[i] += 1

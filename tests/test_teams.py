@@ -124,3 +124,75 @@ def test_a_matrix_game_team_is_scored_exactly_and_drawn_with_its_partner():
     probs = matrix_game_joint_probabilities(randomly, game)[0]
     assert np.allclose(probs.sum(axis=1), 1 / 3)  # a random partner: uniform over player_0's actions
     assert exact_score(randomly, game) is None  # no deterministic joint policy to score
+
+
+def only_valid(agent, t):
+    mask = np.zeros(3, dtype=np.int8)
+    mask[(t + int(agent[1:])) % 3] = 1  # one valid action, which changes with the agent and the step
+    return mask
+
+
+@pytest.mark.parametrize("mask_in", ["info", "obs"])
+def test_random_others_play_valid_actions_only_in_every_path(mask_in):
+    made = []
+
+    def masked_toy():
+        made.append(ToyEnv(n_agents=3, episode_length=5, mask_fn=only_valid, mask_in=mask_in))
+        return made[-1]
+
+    def forbidden(envs):
+        played = [(t, step) for env in envs for t, step in enumerate(env.received)]
+        assert len(played) >= 5  # the path played
+        # each episode of the toy lasts 5 real steps: step t of the env's history is step t % 5 of an episode
+        return [(t, a) for t, step in played for a, action in step.items()
+                if a != "a0" and action != (t % 5 + int(a[1:])) % 3]  # fmt: skip
+
+    options = {"learners": ["a0"], "observation_mode": "dict"} if mask_in == "obs" else {"learners": ["a0"]}
+    env = SequentialEnv(masked_toy(), **options)
+    env.reset(seed=0)
+    for _ in range(5):  # one learner, one sub-step a round: the whole episode
+        env.step(int(np.flatnonzero(env.action_masks())[0]))
+    assert forbidden(made) == []  # the engine (one copy)
+    for played_env in made:
+        played_env.received.clear()
+    vec_env = make_sequential_vec_env(masked_toy, n_envs=2, seed=0, options=options)
+    vec_env.reset()
+    for _ in range(6):
+        vec_env.step(np.array([int(np.flatnonzero(m)[0]) for m in vec_env.action_masks()]))
+    assert forbidden(made) == []  # the engine over a batch
+    for played_env in made:
+        played_env.received.clear()
+    model = PPO("MultiInputPolicy" if mask_in == "obs" else "MlpPolicy", env, n_steps=16, seed=0, device="cpu")
+    policy = JointPolicy(model, env)
+    evaluate_joint(policy, masked_toy(), n_eval_episodes=3, seed=0)
+    assert forbidden(made) == []  # evaluation, episode by episode
+    for played_env in made:
+        played_env.received.clear()
+    evaluate_joint(JointPolicy(model, vec_env), vec_env, n_eval_episodes=3, seed=0)
+    assert forbidden(made) == []  # evaluation on the vec env's batch
+
+
+def test_random_others_are_seeded_per_episode_alike_in_every_evaluation_path():
+    made = []
+
+    def toy():
+        made.append(team_toy())
+        return made[-1]
+
+    options = {"learners": ["a0", "a2"]}
+    env = SequentialEnv(toy(), **options)
+    model = PPO("MlpPolicy", env, n_steps=16, seed=0, device="cpu")
+    made.clear()
+    one_by_one = evaluate_joint(JointPolicy(model, env), toy(), n_eval_episodes=4, seed=7, return_episode_rewards=True)
+    episodes = [made[0].received[k * 3 : (k + 1) * 3] for k in range(4)]  # 3 real steps an episode
+    made.clear()
+    vec_env = make_sequential_vec_env(toy, n_envs=2, seed=0, options=options)
+    batched = evaluate_joint(JointPolicy(model, vec_env), vec_env, n_eval_episodes=4, seed=7,
+                             return_episode_rewards=True)  # fmt: skip
+    # episode k is copy k % 2's in wave k // 2, reset with seed 7 + k, as episode k of the loop above
+    waves = [env.received for env in made if env.received]  # the two copies (a probe env may be made too)
+    assert len(waves) == 2
+    assert [waves[k % 2][(k // 2) * 3 : (k // 2 + 1) * 3] for k in range(4)] == episodes
+    assert batched == one_by_one
+    others = {(step["a1"], step["a3"]) for episode in episodes for step in episode}
+    assert len(others) > 1  # random, not one fixed action

@@ -17,7 +17,7 @@ import numpy as np
 from seqmarl.distill.policy import DecentralizedPolicy
 from seqmarl.joint import JointPolicy
 from seqmarl.sequential.round import live_agents
-from seqmarl.sequential.teams import other_actions
+from seqmarl.sequential.teams import other_actions, others_generator
 
 #: ``behaviour(observations, infos) -> {agent: action}`` for a policy other than the sequential one
 Behaviour = Callable[[dict[str, Any], dict[str, Any]], dict[str, Any]]
@@ -63,7 +63,7 @@ class Collector:
 
     :param joint: the sequential model's joint policy (its encoder defines the own observations).
     :param envs: PettingZoo parallel envs of the same kind.
-    :param seed: seeds the episodes (and nothing else).
+    :param seed: seeds the episodes (and, through each episode's seed, the other team's random actions).
     """
 
     def __init__(self, joint: JointPolicy, envs: Sequence[Any], seed: int | None = None) -> None:
@@ -82,6 +82,7 @@ class Collector:
             np.arange(rules.encoding_dim)[None, :] < rules.box_dims[:, None] if rules.kind == "box" else np.zeros(0)
         )
         self._state: list[tuple[dict, dict, list[str]]] = []
+        self._others: list[np.random.Generator] = []
         self._episode_ids: list[int] = []
         self._next_episode = 0
         self._next_step = 0
@@ -90,7 +91,13 @@ class Collector:
 
     def _reset(self, index: int) -> tuple[dict, dict, list[str]]:
         env = self.envs[index]
-        observations, infos = env.reset(seed=int(self._rng.integers(2**31 - 1)))
+        seed = int(self._rng.integers(2**31 - 1))
+        observations, infos = env.reset(seed=seed)
+        # the other team's random actions in this episode (the one seeding rule of seqmarl.sequential.teams)
+        if len(self._others) <= index:
+            self._others.append(others_generator(seed))
+        else:
+            self._others[index] = others_generator(seed)
         if len(self._episode_ids) <= index:
             self._episode_ids.append(self._next_episode)
         else:
@@ -184,7 +191,8 @@ class Collector:
         env = self.envs[index]
         current, current_infos, _ = self._state[index]
         # a team: the other agents act by the options' `others` (nothing without teams)
-        others = other_actions(self.joint.options, env.action_space, env.agents, current, current_infos, self._rng)
+        others = other_actions(self.joint.options, env.action_space, env.agents, current, current_infos,
+                               self._others[index])
         observations, _, terminations, truncations, infos = env.step({**actions, **others})
         live = live_agents(self.encoder.agents, env.agents, terminations, truncations)
         if not live:

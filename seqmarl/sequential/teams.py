@@ -3,9 +3,10 @@
 With ``SequentialOptions(learners=[...], others=...)`` only the learners take part in the rounds
 (their observations, slots and actions are the sequential env's); at each real step the other
 agents' actions come from ``others``, given their own observations and infos, and the team
-reward is taken over the learners' rewards. ``others="random"`` draws uniform actions from the
-copy's seeded generator (a random opponent or partner); a callable can be a scripted or a fixed,
-trained team.
+reward is taken over the learners' rewards. ``others="random"`` draws uniform *valid* actions
+(an agent's ``action_mask``, in its observation or its info, is honoured as it is for the learners)
+from the copy's seeded generator (a random opponent or partner); a callable can be a scripted or a
+fixed, trained team.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from gymnasium.utils import seeding
 
 from seqmarl.sequential.options import SequentialOptions
 
@@ -35,12 +37,63 @@ def learner_agents(possible_agents: Sequence[str], options: SequentialOptions) -
     return [a for a in possible_agents if a in chosen]
 
 
-def sample_action(space: spaces.Space, rng: np.random.Generator) -> Any:
-    """A uniform action of ``space`` drawn from ``rng`` (reproducible, unlike ``space.sample()``)."""
+def env_action_mask(observation: Any, info: Any) -> np.ndarray | None:
+    """An agent's valid actions as its env gives them, by PettingZoo's two conventions.
+
+    The mask of a ``Dict(observation, action_mask)`` observation and ``info["action_mask"]`` are
+    combined with AND (as :meth:`~seqmarl.sequential.encoding.SequentialEncoder.agent_input` does
+    for the learners); ``None`` when the env gives neither.
+    """
+    masks = []
+    if isinstance(observation, Mapping) and observation.get("action_mask") is not None:
+        masks.append(np.asarray(observation["action_mask"], dtype=bool))
+    if isinstance(info, Mapping) and info.get("action_mask") is not None:
+        masks.append(np.asarray(info["action_mask"], dtype=bool))
+    if not masks:
+        return None
+    return masks[0] if len(masks) == 1 else masks[0] & masks[1]
+
+
+def _valid_choice(n: int, mask: np.ndarray, rng: np.random.Generator, what: str) -> int:
+    valid = np.flatnonzero(mask)
+    if mask.shape != (n,):
+        raise ValueError(f"{what}: the action mask has shape {mask.shape}, expected ({n},).")
+    if not valid.size:
+        raise ValueError(f"{what}: the action mask allows no action.")
+    return int(valid[rng.integers(valid.size)])
+
+
+def sample_action(
+    space: spaces.Space, rng: np.random.Generator, mask: np.ndarray | None = None, agent: str = "agent"
+) -> Any:
+    """A uniform valid action of ``space`` drawn from ``rng`` (reproducible, unlike ``space.sample()``).
+
+    :param space: the agent's action space.
+    :param rng: the generator to draw from.
+    :param mask: the agent's valid actions (:func:`env_action_mask`): for ``Discrete`` one flag per
+        action, for ``MultiDiscrete`` the components' flags one after another (sb3-contrib's
+        convention); ``None``: every action.
+    :param agent: the agent's name, for the error messages.
+    :raises ValueError: if the mask has the wrong size or allows no action.
+    :raises TypeError: for a mask on another kind of space.
+    """
     if isinstance(space, spaces.Discrete):
-        return np.int64(space.start + rng.integers(space.n))
+        if mask is None:
+            return np.int64(space.start + rng.integers(space.n))
+        return np.int64(space.start + _valid_choice(int(space.n), mask, rng, agent))
     if isinstance(space, spaces.MultiDiscrete):
-        return (space.start + rng.integers(space.nvec)).astype(space.dtype)
+        if mask is None:
+            return (space.start + rng.integers(space.nvec)).astype(space.dtype)
+        sizes = [int(n) for n in np.ravel(space.nvec)]
+        if mask.size != sum(sizes):
+            raise ValueError(f"{agent}: the action mask has {mask.size} flags, expected {sum(sizes)} (one per "
+                             f"choice of each component of {space}).")  # fmt: skip
+        parts = np.split(mask.ravel(), np.cumsum(sizes)[:-1])
+        choice = [_valid_choice(n, part, rng, f"{agent} (component {k})")
+                  for k, (n, part) in enumerate(zip(sizes, parts, strict=True))]  # fmt: skip
+        return (np.ravel(space.start) + np.array(choice)).reshape(space.shape).astype(space.dtype)
+    if mask is not None:
+        raise TypeError(f"{agent}: action masks are supported on Discrete and MultiDiscrete actions, not {space}.")
     if isinstance(space, spaces.MultiBinary):
         return rng.integers(0, 2, space.shape).astype(space.dtype)
     if isinstance(space, spaces.Box):
@@ -49,6 +102,17 @@ def sample_action(space: spaces.Space, rng: np.random.Generator) -> Any:
         return rng.uniform(low, high).astype(space.dtype)
     space.seed(int(rng.integers(2**31)))
     return space.sample()
+
+
+def others_generator(seed: int | None) -> np.random.Generator:
+    """The generator of ``others="random"`` for an episode reset with ``seed``: the one seeding rule.
+
+    In training it is the env copy's generator, which ``reset(seed=...)`` seeds this way (and
+    which also draws the copy's random acting orders); an evaluation or a distillation episode
+    reset with ``seed`` gets its own, so that an episode's others act alike whichever copy of a
+    batch plays it. ``None``: unseeded.
+    """
+    return seeding.np_random(seed)[0]
 
 
 def other_actions(
@@ -65,7 +129,7 @@ def other_actions(
     :param agents: the env's ``agents`` now.
     :param observations: the env's observation dict (the others' are used).
     :param infos: the env's info dict.
-    :param rng: the generator of ``others="random"``.
+    :param rng: the generator of ``others="random"`` (the env copy's, or the episode's in evaluation).
     :raises ValueError: if a callable ``others`` leaves out an agent.
     """
     if options.learners is None:
@@ -74,8 +138,9 @@ def other_actions(
     others = [a for a in agents if a not in learners]
     if not others:
         return {}
-    if options.others == "random":
-        return {a: sample_action(action_space(a), rng) for a in others}
+    if options.others == "random":  # valid actions only, as the learners are held to
+        return {a: sample_action(action_space(a), rng, env_action_mask(observations.get(a), infos.get(a)), a)
+                for a in others}  # fmt: skip
     given = options.others({a: observations[a] for a in others if a in observations},
                            {a: infos.get(a, {}) for a in others})  # fmt: skip
     missing = [a for a in others if a not in given]
