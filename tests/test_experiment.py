@@ -40,6 +40,17 @@ def test_the_discount_uses_the_agents_of_the_env_as_built():
     assert config.model_kwargs["gamma"] == pytest.approx(0.99 ** (1 / 4))
 
 
+def test_the_discount_of_a_team_uses_the_learners_that_take_turns(tmp_path):
+    # 3 agents, 2 learners: a real step is two sub-steps, so gamma ** 2 is the discount per real step
+    entry = "{marl_gamma: 0.81, marl_gae_lambda: 0.64, learners: [a0, a2]}"
+    (tmp_path / "ppo.yml").write_text(f"tests.toy_envs:ToyEnv: {entry}\n")
+    config, _ = resolve_config("ppo", "tests.toy_envs:ToyEnv", config_dir=tmp_path / "ppo.yml")
+    assert config.model_kwargs["gamma"] ** 2 == pytest.approx(0.81)
+    assert config.model_kwargs["gae_lambda"] ** 2 == pytest.approx(0.64)
+    with pytest.raises(UsageError, match=r"learners \['b7'\] are not agents of the env"):
+        resolve_config("ppo", "tests.toy_envs:ToyEnv", overrides={"learners": ["b7"]}, config_dir=tmp_path / "ppo.yml")
+
+
 def test_run_folders_are_numbered_and_found(tmp_path):
     first = RunFolder.create(tmp_path, "ppo", "mpe2/simple_spread_v3")
     second = RunFolder.create(tmp_path, "ppo", "mpe2/simple_spread_v3")

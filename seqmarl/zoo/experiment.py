@@ -30,6 +30,7 @@ from seqmarl.sequential.contract import ContractLevel
 from seqmarl.sequential.options import SequentialOptions
 from seqmarl.sequential.parallel import as_parallel_env
 from seqmarl.sequential.serialization import import_object
+from seqmarl.sequential.teams import learner_agents
 from seqmarl.sequential.vec_env import SequentialVecEnv, make_sequential_vec_env
 from seqmarl.zoo.callbacks import PolicyCheckpointCallback, TeamEvalCallback
 from seqmarl.zoo.errors import UsageError
@@ -110,6 +111,7 @@ def resolve_config(
         n_agents = len(probe.possible_agents)
         probe.close()
         config = load_config(algo, entry_key, n_agents=n_agents, overrides=overrides, config_dir=config_dir)
+        learner_agents(probe.possible_agents, config.options)  # a learner that is no agent: one clear line
         if entry_key == "default" and warn is not None:  # once the env and the entry are known to be good
             warn(f"{config_file(algo, config_dir)} has no entry for {env_id!r}: training with its `default` entry.")
     except UsageError:

@@ -3,7 +3,8 @@
 A file maps env ids to settings; a ``default`` entry, if present, is merged under every env id.
 Keys are SB3 constructor arguments, plus:
 
-``n_timesteps``        SB3 timesteps, i.e. **sub-steps** (``n_agents`` per real env step);
+``n_timesteps``        SB3 timesteps, i.e. **sub-steps** (``n_agents`` per real env step; ``n_agents``
+                       is the number of agents that take turns: the ``learners`` of a team);
 ``n_envs``             number of env copies;
 ``env_kwargs``         keyword arguments of the env factory;
 ``marl_gamma``         the multi-agent discount; becomes ``gamma = marl_gamma ** (1/n_agents)``;
@@ -261,6 +262,26 @@ def _add_buffer_callbacks(buffer_class: Any, callbacks: list[BaseCallback]) -> N
             callbacks.append(needed())
 
 
+def _per_sub_step(entry: dict[str, Any], n_turns: int | None) -> None:
+    """Replace ``marl_gamma`` / ``marl_gae_lambda`` (per real step) by SB3's per-sub-step values.
+
+    :param n_turns: the sub-steps of a real step: the agents that take turns (a team's learners).
+    """
+    if "marl_gamma" in entry:
+        if "gamma" in entry:
+            raise ValueError("Set either `marl_gamma` (multi-agent discount) or `gamma` (per sub-step), not both.")
+        if n_turns is None:
+            raise ValueError("`marl_gamma` needs n_agents to compute gamma ** (1 / n_agents).")
+        entry["gamma"] = transformed_gamma(float(entry.pop("marl_gamma")), n_turns)
+    if "marl_gae_lambda" in entry:
+        # GAE's lambda, like the discount, decays once per sub-step: per real step it is lambda ** n
+        if "gae_lambda" in entry:
+            raise ValueError("Set either `marl_gae_lambda` (per real step) or `gae_lambda` (per sub-step), not both.")
+        if n_turns is None:
+            raise ValueError("`marl_gae_lambda` needs n_agents to compute gae_lambda ** (1 / n_agents).")
+        entry["gae_lambda"] = transformed_gamma(float(entry.pop("marl_gae_lambda")), n_turns)
+
+
 def load_config(
     algo: str,
     env_id: str,
@@ -272,7 +293,9 @@ def load_config(
 
     :param algo: algorithm key of :data:`ALGOS`.
     :param env_id: env id (a key of the YAML file).
-    :param n_agents: number of agents, needed when the entry sets ``marl_gamma`` or ``marl_gae_lambda``.
+    :param n_agents: number of agents of the env, needed when the entry sets ``marl_gamma`` or
+        ``marl_gae_lambda``; with ``learners`` (teams) the learners' number is used instead, as
+        only they take turns.
     :param overrides: keys that replace the file's (as ``-params`` does on the command line).
     :param config_dir: folder of the YAML files (default :func:`default_config_dir`).
     :raises ValueError: for unknown keys or values, naming the key and how to fix it.
@@ -288,20 +311,7 @@ def load_config(
     callbacks = _build_callbacks(list(entry.pop("callbacks", None) or []))
     parallel_wrappers = imported_with_kwargs(list(entry.pop("parallel_wrappers", None) or []), "parallel_wrappers")
     distill_settings = _distill_settings(entry.pop("distill", None) or {})
-    if "marl_gamma" in entry:
-        if "gamma" in entry:
-            raise ValueError("Set either `marl_gamma` (multi-agent discount) or `gamma` (per sub-step), not both.")
-        if n_agents is None:
-            raise ValueError("`marl_gamma` needs n_agents to compute gamma ** (1 / n_agents).")
-        entry["gamma"] = transformed_gamma(float(entry.pop("marl_gamma")), n_agents)
-    if "marl_gae_lambda" in entry:
-        # GAE's lambda, like the discount, decays once per sub-step: per real step it is lambda ** n
-        if "gae_lambda" in entry:
-            raise ValueError("Set either `marl_gae_lambda` (per real step) or `gae_lambda` (per sub-step), not both.")
-        if n_agents is None:
-            raise ValueError("`marl_gae_lambda` needs n_agents to compute gae_lambda ** (1 / n_agents).")
-        entry["gae_lambda"] = transformed_gamma(float(entry.pop("marl_gae_lambda")), n_agents)
-
+    _per_sub_step(entry, n_agents if options.learners is None or n_agents is None else len(options.learners))
     entry.setdefault("policy", "MlpPolicy")
     for key in ("learning_rate", "clip_range", "clip_range_vf"):
         if key in entry:
