@@ -8,8 +8,10 @@ import yaml
 from optuna.storages import JournalStorage, RDBStorage
 from optuna.trial import TrialState
 
+from seqmarl.algos.individual_credit import IndividualCreditRolloutBuffer
 from seqmarl.zoo.experiment import UsageError, resolve_config
 from seqmarl.zoo.optimize import SearchSettings, TrialEvalCallback, optimize, resolve_storage
+from tests.toy_envs import RecordBufferCallback
 
 
 def settings(tmp_path, **kwargs):
@@ -88,3 +90,22 @@ def test_trial_callback_prunes_and_stops_training():
     assert study.trials[0].intermediate_values == {0: 3.0}
     callback.scores.append(math.nan)
     assert callback._continue_training() is False and callback.diverged
+
+
+def test_a_search_keeps_the_entrys_buffer_and_its_callbacks(tmp_path):
+    # an entry with individual credit: PPO's space searches the critic only over SB3's own or the
+    # expectile buffer, so every trial trains the entry's buffer, with the callback it requires
+    # (without it the buffer raises and the trial crashes), and the best entry keeps the buffer
+    conf = tmp_path / "ppo.yml"
+    conf.write_text("matrix-climbing: {n_envs: 2, marl_gamma: 0.99, rollout_buffer_class: "
+                    "seqmarl.algos.individual_credit.IndividualCreditRolloutBuffer}\n")  # fmt: skip
+    RecordBufferCallback.seen.clear()
+    record = {"callbacks": [{"tests.toy_envs.RecordBufferCallback": {}}]}
+    study = optimize(settings(tmp_path, config_dir=conf, overrides=record))
+    assert [t.state for t in study.trials] == [TrialState.COMPLETE] * 2
+    assert len(RecordBufferCallback.seen) == 2  # the maskable variant: matrix games have Discrete actions
+    assert all(issubclass(buffer, IndividualCreditRolloutBuffer) for buffer in RecordBufferCallback.seen)
+    assert all("critic_tau" not in t.params for t in study.trials)
+    best = yaml.safe_load((settings(tmp_path).study_dir / "best_hyperparams.yml").read_text())["matrix-climbing"]
+    assert best["rollout_buffer_class"] == "seqmarl.algos.individual_credit.IndividualCreditRolloutBuffer"
+    assert "rollout_buffer_kwargs" not in best

@@ -6,7 +6,7 @@ It records every joint action it receives, so tests can check exactly what the w
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch as th
@@ -158,6 +158,18 @@ class PoisonWeightsCallback(BaseCallback):
             with th.no_grad():
                 for parameter in self.model.policy.parameters():
                     parameter.fill_(float("nan"))
+        return True
+
+
+class RecordBufferCallback(BaseCallback):
+    """Records the class of the rollout buffer each training used (in :attr:`seen`, shared by all)."""
+
+    seen: ClassVar[list[type]] = []
+
+    def _on_training_start(self) -> None:
+        RecordBufferCallback.seen.append(type(self.model.rollout_buffer))
+
+    def _on_step(self) -> bool:
         return True
 
 

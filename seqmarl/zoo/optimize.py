@@ -242,6 +242,7 @@ def objective_fn(settings: SearchSettings) -> Any:
     n_timesteps = settings.n_timesteps or config.n_timesteps
     eval_freq = max(1, n_timesteps // n_agents // settings.n_evaluations)
     sampler = HYPERPARAMS_SAMPLER[settings.algo]
+    entry_buffer = config.model_kwargs.get("rollout_buffer_class")  # a trial keeps it unless the space chooses one
     n_actions = int(
         getattr(
             make_env(settings.env_id, settings.env_kwargs).action_space(
@@ -253,7 +254,8 @@ def objective_fn(settings: SearchSettings) -> Any:
     )
 
     def objective(trial: optuna.Trial) -> float:
-        sampled = sampler(trial, n_actions, config.n_envs, {"n_agents": n_agents, "n_timesteps": n_timesteps})
+        sampled = sampler(trial, n_actions, config.n_envs, {"n_agents": n_agents, "n_timesteps": n_timesteps,
+                                                             "rollout_buffer_class": entry_buffer})  # fmt: skip
         hyperparams = {**settings.overrides, **sampled}
         if "callbacks" in settings.overrides and "callbacks" in sampled:  # -params callbacks run too
             hyperparams["callbacks"] = [*settings.overrides["callbacks"], *sampled["callbacks"]]

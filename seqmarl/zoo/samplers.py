@@ -8,7 +8,10 @@ dimensions are searched: the agents' acting ``order``, the features extractor ov
 agents' actions (attention heads and latent size), PPO/A2C's entropy schedule, and T-PPO's
 optimistic critic (:class:`~seqmarl.algos.optimistic.ExpectileRolloutBuffer`).
 
-``additional_args`` holds ``n_agents`` and ``n_timesteps`` of the run.
+``additional_args`` holds ``n_agents`` and ``n_timesteps`` of the run, and the searched entry's
+``rollout_buffer_class`` (``None`` for SB3's own): a trial keeps the entry's buffer (and the
+callbacks it requires) unless the search space itself chooses the buffer, as PPO's does over the
+plain and the expectile critic.
 """
 
 from __future__ import annotations
@@ -17,6 +20,8 @@ from collections.abc import Callable
 from typing import Any
 
 import optuna
+
+from seqmarl.algos.optimistic import ExpectileRolloutBuffer
 
 Sampler = Callable[[optuna.Trial, int, int, dict[str, Any]], dict[str, Any]]
 
@@ -62,6 +67,16 @@ def _learning_rate(trial: optuna.Trial, low: float = 1e-4, high: float = 5e-3) -
     return f"lin_{value:.6g}" if trial.suggest_categorical("lr_schedule", ["constant", "linear"]) == "linear" else value
 
 
+def searches_the_critic(additional_args: dict[str, Any]) -> bool:
+    """Whether PPO's search chooses the rollout buffer: the entry's is SB3's own or the expectile one.
+
+    An entry with another buffer (e.g. individual credit) keeps it in every trial: replacing it would
+    search another algorithm than the entry's and drop the callbacks it needs.
+    """
+    buffer = additional_args.get("rollout_buffer_class")
+    return buffer is None or (isinstance(buffer, type) and issubclass(buffer, ExpectileRolloutBuffer))
+
+
 def sample_ppo_params(
     trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict[str, Any]
 ) -> dict[str, Any]:
@@ -81,7 +96,7 @@ def sample_ppo_params(
         **_entropy_schedule(trial),
         **sample_sequential_params(trial),
     }
-    if additional_args.get("optimistic_critic", True):
+    if additional_args.get("optimistic_critic", True) and searches_the_critic(additional_args):
         # Set even at 0.5 (PPO's own mean critic, exactly): an entry that already names the
         # expectile buffer (tau 0.97) would otherwise train the trial that optuna records as 0.5.
         tau = trial.suggest_categorical("critic_tau", [0.5, 0.9, 0.97])
