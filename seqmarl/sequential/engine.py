@@ -81,7 +81,8 @@ class StepOutcome(NamedTuple):
 
     :param rewards: team rewards (0 for copies whose round goes on), float64, shape ``(n,)``.
     :param infos: one info dict per copy (``acting_agent``; at a round's end also ``round_end``,
-        ``joint_action``, ``agent_rewards``, ``pettingzoo_infos``).
+        ``joint_action``, ``agent_rewards``, ``agent_terminations`` (the real step's PettingZoo
+        terminations, ``{agent: bool}``), ``pettingzoo_infos``).
     :param ended: the copies whose episode ended (no live agent left); they need a reset.
     :param terminated: for those copies, ``terminated`` (else ``truncated``) by the episode-end rule.
     :param final_observations: for those copies, the observation after the last round.
@@ -259,6 +260,7 @@ class RoundEngine:
                 "round_end": True,
                 "joint_action": joint,
                 "agent_rewards": dict(result.rewards),
+                "agent_terminations": {agent: bool(done) for agent, done in result.terminations.items()},
                 "pettingzoo_infos": copied(result.infos),
             }
             if self._time_limit_info:
