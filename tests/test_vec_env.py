@@ -278,6 +278,35 @@ def test_errors():
         vec_env.step(np.array([0]))
 
 
+@pytest.mark.parametrize("n_workers", [0, 1])
+@pytest.mark.parametrize(
+    ("actions", "given"),
+    [([0, 1], "2 actions"), ([0, 1, 2, 0], "4 actions"), (0, "a single action"), ([[0, 1, 2]], "1 action")],
+    ids=["too-few", "too-many", "scalar", "one-row"],
+)
+def test_a_wrong_number_of_actions_says_the_expected_count_and_records_nothing(n_workers, actions, given):
+    vec_env = SequentialVecEnv([ToyEnv] * 3, n_workers=n_workers, **({"start_method": "fork"} if n_workers else {}))
+    try:
+        vec_env.reset()
+        for _ in range(2):  # the first 2 sub-steps of a round of 3
+            vec_env.step(np.zeros(3, dtype=np.int64))
+        before = vec_env.get_attr("acting_agent"), vec_env.action_masks().copy(), vec_env.real_steps.copy()
+        observation = vec_env._engine.observe().copy()
+        with pytest.raises(ValueError, match="one action per env copy") as error:
+            vec_env.step(np.asarray(actions))
+        message = str(error.value)
+        assert "3 actions (num_envs=3)" in message and f"got {given}" in message, message
+        assert "outside" not in message
+        # nothing was recorded: the same sub-step, and the next correct step goes on from there
+        assert (vec_env.get_attr("acting_agent"), vec_env.real_steps.tolist()) == (before[0], before[2].tolist())
+        np.testing.assert_array_equal(vec_env.action_masks(), before[1])
+        np.testing.assert_array_equal(vec_env._engine.observe(), observation)
+        vec_env.step(np.zeros(3, dtype=np.int64))
+        assert vec_env.real_steps.tolist() == [1, 1, 1]  # the 3rd sub-step of the 3 agents' round
+    finally:
+        vec_env.close()
+
+
 @pytest.mark.parametrize(
     "workers",
     [

@@ -1,13 +1,18 @@
-"""The worker wire format of :mod:`seqmarl.sequential.workers`: packed results and joint actions."""
+"""The workers of :mod:`seqmarl.sequential.workers`: the wire format (packed results and joint actions),
+and what a worker that dies says."""
 
 import multiprocessing as mp
+import os
+import signal
 import time
 
 import numpy as np
 import pytest
 
+from seqmarl import SequentialVecEnv
 from seqmarl.sequential.backends import JointActions, StackedObservations, StepResult
-from seqmarl.sequential.workers import pack_results, receive, unpack_results
+from seqmarl.sequential.workers import WorkerDiedError, pack_results, receive, unpack_results
+from tests.toy_envs import ToyEnv
 
 
 def step_result(observations):
@@ -76,3 +81,61 @@ def test_receive_returns_the_message_whether_it_polls_or_blocks(spin_s):
     there.send(("ok", 2))
     assert receive(here, 10.0) == ("ok", 2)  # a waiting message ends the polling at once
     assert time.perf_counter() - started < 1.0
+
+
+def one_agent_toy(**kwargs):
+    return lambda: ToyEnv(n_agents=1, **kwargs)  # every sub-step is a real step: it reaches the workers
+
+
+@pytest.mark.parametrize("call", ["step", "reset", "get_attr"])
+def test_a_worker_killed_by_a_signal_is_named_with_its_copies(call):
+    vec_env = SequentialVecEnv([one_agent_toy()] * 4, n_workers=2, start_method="fork")
+    try:
+        vec_env.reset()
+        vec_env.step(np.zeros(4, dtype=np.int64))
+        victim = vec_env.batch.processes[1]  # copies 2 and 3
+        os.kill(victim.pid, signal.SIGKILL)
+        with pytest.raises(WorkerDiedError) as error:
+            if call == "step":
+                vec_env.step(np.zeros(4, dtype=np.int64))
+            elif call == "reset":
+                vec_env.reset()
+            else:
+                vec_env.get_attr("t", indices=[3])
+        message = str(error.value)
+        assert "env copies 2 and 3" in message and f"pid {victim.pid}" in message, message
+        assert "killed by signal SIGKILL" in message and "out-of-memory" in message, message
+        assert "build a new" in message, message
+        assert isinstance(error.value, RuntimeError)
+        assert isinstance(error.value.__cause__, EOFError | OSError)
+        assert error.value.copies == [2, 3] and error.value.exitcodes == [-signal.SIGKILL]
+    finally:
+        vec_env.close()  # closing a vec env with a dead worker works
+
+
+TEST_PID = os.getpid()
+
+
+def exit_at_second_step(t, actions):
+    if t == 2 and os.getpid() != TEST_PID:  # in a worker only, never in the test process
+        os._exit(3)  # as an env that ends its process (or a native crash) would
+    return dict.fromkeys(actions, 1.0)
+
+
+def test_a_worker_whose_env_exits_is_named_with_its_exit_code():
+    vec_env = SequentialVecEnv(
+        [one_agent_toy(), one_agent_toy(reward_fn=exit_at_second_step)], n_workers=2, start_method="fork"
+    )
+    try:
+        vec_env.reset()
+        vec_env.step(np.zeros(2, dtype=np.int64))
+        with pytest.raises(WorkerDiedError) as error:
+            vec_env.step(np.zeros(2, dtype=np.int64))
+        message = str(error.value)
+        assert "env copy 1 " in message and f"pid {vec_env.batch.processes[1].pid}" in message, message
+        assert "exited with code 3" in message, message
+        assert error.value.copies == [1] and error.value.exitcodes == [3]
+        with pytest.raises(WorkerDiedError, match="exited with code 3"):  # and so on, until it is rebuilt
+            vec_env.reset()
+    finally:
+        vec_env.close()

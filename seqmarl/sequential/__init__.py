@@ -10,7 +10,7 @@ from seqmarl.sequential.options import SequentialOptions
 from seqmarl.sequential.parallel import as_parallel_env
 from seqmarl.sequential.round import RoundBatch
 from seqmarl.sequential.vec_env import SequentialVecEnv, make_sequential_vec_env
-from seqmarl.sequential.workers import SubprocEnvBatch
+from seqmarl.sequential.workers import SubprocEnvBatch, WorkerDiedError
 
 __all__ = [
     "ActionRules",
@@ -25,6 +25,7 @@ __all__ = [
     "SequentialOptions",
     "SequentialVecEnv",
     "SubprocEnvBatch",
+    "WorkerDiedError",
     "as_parallel_env",
     "make_sequential_vec_env",
     "transformed_gamma",

@@ -126,7 +126,17 @@ class SequentialVecEnv(TransformationAttributes, VecEnv):
         return self._engine.observe()
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._pending = np.asarray(actions)
+        array = np.asarray(actions)
+        count = array.shape[0] if array.ndim else 1
+        if count != self.num_envs:  # refused before anything is recorded
+            given = "a single action" if not array.ndim else f"{count} action{'s' if count != 1 else ''}"
+            expected = (self.num_envs, *(self.action_space.shape or ()))
+            raise ValueError(
+                f"SequentialVecEnv.step takes one action per env copy: {self.num_envs} actions "
+                f"(num_envs={self.num_envs}), got {given} (an array of shape {array.shape}). Pass an "
+                f"array of shape {expected}, row i the action of copy i (SB3 algorithms do this already)."
+            )
+        self._pending = array
 
     def step_wait(self) -> VecEnvStepReturn:
         if not self._started or self._pending is None:

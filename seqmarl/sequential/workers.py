@@ -131,6 +131,58 @@ def _worker(remote: Connection, parent_remote: Connection, payload: bytes, spin_
 #: where an env lives: ``_LOCAL`` (the main process) or a worker's number
 _LOCAL = -1
 
+#: what a pipe raises when the process at its other end is gone
+_PIPE_ERRORS = (BrokenPipeError, ConnectionResetError, EOFError)
+
+#: signals that usually mean a crash inside the env (often in native code)
+_CRASH_SIGNALS = frozenset({"SIGSEGV", "SIGBUS", "SIGABRT", "SIGFPE", "SIGILL"})
+
+
+class WorkerDiedError(RuntimeError):
+    """A worker process of a :class:`SubprocEnvBatch` died: its env copies cannot step any more.
+
+    :ivar copies: the env copies (indices in the batch) that the dead workers served.
+    :ivar pids: the dead workers' process ids.
+    :ivar exitcodes: their exit codes (negative: ``-signal``; ``None``: not known yet).
+    """
+
+    def __init__(self, message: str, copies: list[int], pids: list[int | None], exitcodes: list[int | None]) -> None:
+        super().__init__(message)
+        self.copies, self.pids, self.exitcodes = copies, pids, exitcodes
+
+
+def _copies_text(copies: Sequence[int]) -> str:
+    if len(copies) == 1:
+        return f"env copy {copies[0]}"
+    if len(copies) == 2:
+        return f"env copies {copies[0]} and {copies[1]}"
+    return f"env copies {copies[0]} to {copies[-1]}"  # a worker's copies are contiguous
+
+
+def _how_it_died(exitcode: int | None) -> tuple[str, str]:
+    """``(how, hint)`` for a worker's exit code."""
+    if exitcode is None:
+        return "its end of the pipe closed, but the process still runs", (
+            "the worker is stuck while it exits, or its env closed file descriptors it did not open"
+        )
+    if exitcode >= 0:
+        return f"it exited with code {exitcode}", (
+            "its env (or a library the env uses) ended the process, e.g. with sys.exit, os._exit or a C exit()"
+        )
+    try:
+        name = signal.Signals(-exitcode).name
+    except ValueError:
+        name = f"signal number {-exitcode}"
+    how = f"it was killed by signal {name}"
+    if name == "SIGKILL":
+        return how, (
+            "SIGKILL usually comes from the kernel's out-of-memory killer (check the machine's memory "
+            "and `dmesg`; fewer env copies or workers need less) or from a job scheduler or a user"
+        )
+    if name in _CRASH_SIGNALS:
+        return how, "its env crashed, most likely in native code (run it with n_workers=0 to see the crash)"
+    return how, "something outside this process sent it that signal"
+
 
 class SubprocEnvBatch(EnvBatch):
     """The envs split over ``n_workers`` processes, stepped in parallel; optionally a share in this one.
@@ -153,6 +205,9 @@ class SubprocEnvBatch(EnvBatch):
     :param spin_s: seconds a process busy-polls its pipe before it blocks (workers between
         commands, this process for the workers' answers); ``0`` blocks at once. Polling burns
         CPU: only worth it with fewer busy processes than cores (e.g. 1 worker on 2 cores).
+
+    A worker that dies (killed, out of memory, or its env ends the process) makes every later
+    call raise :class:`WorkerDiedError`, naming its env copies, its pid and how it ended.
     """
 
     def __init__(
@@ -181,6 +236,8 @@ class SubprocEnvBatch(EnvBatch):
             start_method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
         ctx = mp.get_context(start_method)
         chunks = np.array_split(np.arange(main_envs, self.num_envs), n_workers)
+        #: the global indices of each worker's envs
+        self._copies: list[list[int]] = [chunk.tolist() for chunk in chunks]
         #: global index -> (worker or _LOCAL, index inside it)
         self._where = [(_LOCAL, k) for k in range(main_envs)]
         self._where += [(w, k) for w, chunk in enumerate(chunks) for k in range(len(chunk))]
@@ -197,7 +254,7 @@ class SubprocEnvBatch(EnvBatch):
             self.remotes.append(remote)
             self.processes.append(process)
         try:
-            specs = [self._receive(remote) for remote in self.remotes]
+            specs = [self._receive(w) for w in range(len(self.remotes))]
             if main_envs:
                 self.local = LocalEnvBatch(env_fns[:main_envs])
                 specs.insert(0, self.local.spec)
@@ -208,12 +265,43 @@ class SubprocEnvBatch(EnvBatch):
         for spec in specs[1:]:
             check_same_agents(self.spec, spec.possible_agents)
 
-    @staticmethod
-    def _receive(remote: Connection) -> Any:
-        status, value = remote.recv()
+    def _receive(self, worker: int) -> Any:
+        status, value = self._recv(worker)
         if status == "error":
             raise value
         return value
+
+    def _send(self, worker: int, message: Any) -> None:
+        try:
+            self.remotes[worker].send(message)
+        except _PIPE_ERRORS as error:
+            raise self._died([worker]) from error
+
+    def _recv(self, worker: int, spin_s: float = 0.0) -> Any:
+        try:
+            return receive(self.remotes[worker], spin_s)
+        except _PIPE_ERRORS as error:
+            raise self._died([worker]) from error
+
+    def _died(self, workers: Sequence[int]) -> WorkerDiedError:
+        """The error for workers whose pipe broke: which copies they served, and how they ended."""
+        copies: list[int] = []
+        pids: list[int | None] = []
+        exitcodes: list[int | None] = []
+        lines = []
+        for worker in sorted(set(workers)):
+            process = self.processes[worker]
+            process.join(timeout=5)  # the pipe closes as the process exits: its exit code follows
+            how, hint = _how_it_died(process.exitcode)
+            served = _copies_text(self._copies[worker])
+            lines.append(f"The worker process of {served} (pid {process.pid}) died: {how}. Likely cause: {hint}.")
+            copies += self._copies[worker]
+            pids.append(process.pid)
+            exitcodes.append(process.exitcode)
+        lines.append(
+            "The vec env cannot go on: close it and build a new one (e.g. restart training from the last checkpoint)."
+        )
+        return WorkerDiedError(" ".join(lines), copies, pids, exitcodes)
 
     def _groups(self, indices: Sequence[int]) -> dict[int, tuple[list[int], list[int]]]:
         """``{worker or _LOCAL: (positions in indices, indices inside it)}``."""
@@ -242,9 +330,15 @@ class SubprocEnvBatch(EnvBatch):
         """
         groups = self._groups(indices)
         local = groups.pop(_LOCAL, None)
+        pending: list[int] = []
+        dead: list[tuple[int, BaseException]] = []  # workers whose pipe broke, and how
         for worker, (positions, local_indices) in groups.items():
-            self.remotes[worker].send((command, worker_args(positions, local_indices)))
-        pending = list(groups)
+            try:
+                self.remotes[worker].send((command, worker_args(positions, local_indices)))
+            except _PIPE_ERRORS as broken:
+                dead.append((worker, broken))
+            else:
+                pending.append(worker)
         error: BaseException | None = None
         try:
             if local is not None:
@@ -257,18 +351,28 @@ class SubprocEnvBatch(EnvBatch):
                     yield local[0], results
             while pending:
                 worker = pending.pop(0)
-                status, value = receive(self.remotes[worker], self.spin_s)
-                if status == "error":
-                    error = error or value
-                elif error is None:
-                    yield groups[worker][0], unpack_results(value, kind)
+                answer = self._answer(worker, self.spin_s, dead)
+                if answer is not None and answer[0] == "error":
+                    error = error or answer[1]
+                elif answer is not None and error is None and not dead:
+                    yield groups[worker][0], unpack_results(answer[1], kind)
         finally:  # collect every answer, so the pipes stay in step (also when the caller stops early)
             for worker in pending:
-                status, value = self.remotes[worker].recv()
-                if status == "error":
-                    error = error or value
+                answer = self._answer(worker, 0.0, dead)
+                if answer is not None and answer[0] == "error":
+                    error = error or answer[1]
+        if dead:  # a dead worker first: the batch cannot go on, whatever else happened
+            raise self._died([worker for worker, _ in dead]) from dead[0][1]
         if error is not None:
             raise error
+
+    def _answer(self, worker: int, spin_s: float, dead: list[tuple[int, BaseException]]) -> tuple[str, Any] | None:
+        """A worker's answer; ``None`` (and the worker noted in ``dead``) when its pipe broke."""
+        try:
+            return receive(self.remotes[worker], spin_s)
+        except _PIPE_ERRORS as broken:
+            dead.append((worker, broken))
+            return None
 
     def _gather(self, parts: Iterator[tuple[list[int], list[Any]]], n: int) -> list[Any]:
         answers: list[Any] = [None] * n
@@ -318,8 +422,8 @@ class SubprocEnvBatch(EnvBatch):
                 assert self.local is not None
                 answer = getattr(self.local, command)(*args, [local])
             else:
-                self.remotes[worker].send((command, (*args, [local])))
-                answer = self._receive(self.remotes[worker])
+                self._send(worker, (command, (*args, [local])))
+                answer = self._receive(worker)
             answers.append(None if answer is None else answer[0])
         return answers
 
