@@ -16,14 +16,34 @@ import yaml
 
 from seqmarl import JointPolicy
 from seqmarl.cli import main
+from seqmarl.zoo.interrupt import Interruption
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_cli(cwd: Path, *args: str) -> subprocess.CompletedProcess:
+def run_cli(cwd: Path, *args: str, sigint: signal.Handlers = signal.SIG_DFL) -> subprocess.CompletedProcess:
+    """``seqmarl *args`` in a new process, started with SIGINT at ``sigint``.
+
+    By default SIGINT starts at its default, as in a terminal where Ctrl-C is pressed, whatever
+    this test process started with (a background job of a script starts with SIGINT ignored,
+    and a child inherits that).
+    """
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
     return subprocess.run([sys.executable, "-m", "seqmarl", *args], cwd=cwd, env=env, capture_output=True,
-                          text=True, timeout=300)  # fmt: skip
+                          text=True, timeout=300, preexec_fn=lambda: signal.signal(signal.SIGINT, sigint))  # fmt: skip
+
+
+@pytest.fixture
+def sigint_handler():
+    """Sets SIGINT's handler for one test (``set(handler)``) and puts back the one found afterwards."""
+    found = signal.getsignal(signal.SIGINT)
+
+    def set_handler(handler):
+        signal.signal(signal.SIGINT, handler)
+
+    yield set_handler
+    if found is not None:
+        signal.signal(signal.SIGINT, found)
 
 
 def check_run_folder(run: Path) -> None:
@@ -81,7 +101,7 @@ def test_a_signal_during_an_evaluation(tmp_path, signals):
 
 
 @pytest.mark.parametrize("signals", [1, 2])
-def test_a_signal_during_the_final_save(tmp_path, monkeypatch, signals):
+def test_a_signal_during_the_final_save(tmp_path, monkeypatch, sigint_handler, signals):
     """In this process: the model's own save sends the signals, i.e. they arrive mid-write."""
     from stable_baselines3 import PPO
 
@@ -96,9 +116,12 @@ def test_a_signal_during_the_final_save(tmp_path, monkeypatch, signals):
 
     monkeypatch.setattr(PPO, "save", interrupted_save)
     monkeypatch.chdir(tmp_path)
+    sigint_handler(signal.default_int_handler)  # as in a terminal, also when pytest runs as a background job
+    sigterm = signal.getsignal(signal.SIGTERM)
     code = main(["train", "--env", "matrix-climbing", "-n", "256", "--eval-freq", "64"])
     assert code == 130
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handlers are restored
+    assert signal.getsignal(signal.SIGTERM) == sigterm
     run = tmp_path / "logs" / "ppo" / "matrix-climbing_1"
     check_run_folder(run)
     # one signal: the save completes; two: the model file is not written, nothing is half-written
@@ -114,3 +137,44 @@ def test_sigterm_stops_like_ctrl_c(tmp_path):
     result = run_cli(tmp_path, "train", "--env", "matrix-climbing", "-conf", "ppo.yml", "-n", "100000")
     assert result.returncode == 130 and "SIGTERM" in result.stderr
     check_run_folder(tmp_path / "logs" / "ppo" / "matrix-climbing_1")
+
+
+def test_a_process_started_with_sigint_ignored_keeps_ignoring_it(tmp_path):
+    """A `nohup ... &` job, or a background job of a script: SIGINT neither stops nor kills training."""
+    (tmp_path / "ppo.yml").write_text(
+        yaml.safe_dump({"matrix-climbing": {"n_envs": 4, "n_steps": 32, "batch_size": 64, "callbacks": [
+            {"tests.interrupting.SignalAtStep": {"timestep": 256, "signals": 2}}]}})
+    )  # fmt: skip
+    result = run_cli(tmp_path, "train", "--env", "matrix-climbing", "-conf", "ppo.yml", "-n", "1024",
+                     sigint=signal.SIG_IGN)  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((tmp_path / "logs" / "ppo" / "matrix-climbing_1" / "summary.json").read_text())
+    assert not summary["interrupted"] and summary["sub_steps"] >= 1024
+
+
+def own_handler(signum, frame):  # a handler of the program that trains: it must get it back
+    raise AssertionError("not expected to be called")
+
+
+@pytest.mark.parametrize(
+    "found", [signal.SIG_IGN, signal.default_int_handler, own_handler], ids=["ignored", "default", "own-handler"]
+)
+def test_the_handlers_found_are_kept_or_restored(sigint_handler, found):
+    from tests.interrupting import send
+
+    sigint_handler(found)
+    sigterm = signal.signal(signal.SIGTERM, own_handler)
+    try:
+        with Interruption() as interruption:
+            assert signal.getsignal(signal.SIGTERM) not in (own_handler, signal.SIG_DFL)  # SIGTERM stops training
+            if found is signal.SIG_IGN:  # ignored when training starts: stays ignored, Ctrl-C does not count
+                assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+                send(2)
+                assert not interruption.requested
+            else:
+                send(1)
+                assert interruption.requested and interruption.signal == signal.SIGINT
+        assert signal.getsignal(signal.SIGINT) is found
+        assert signal.getsignal(signal.SIGTERM) is own_handler
+    finally:
+        signal.signal(signal.SIGTERM, sigterm)

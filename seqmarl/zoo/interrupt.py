@@ -3,6 +3,10 @@
 The first signal asks training to stop at the next step: the run then saves its model (files
 are written atomically) and notes the interruption in ``summary.json``. A second signal raises
 ``KeyboardInterrupt`` at once; a file being written then is left as it was (never half-written).
+
+A signal that this process ignores when training starts stays ignored: a job started with
+SIGINT ignored (``nohup ... &``, a background job of a script, many batch systems) is not
+stopped by SIGINT, as whoever started it meant. The handlers found are restored on exit.
 """
 
 from __future__ import annotations
@@ -26,7 +30,10 @@ class Interruption:
             model.learn(100_000, callback=interruption.callback())
         if interruption.requested: ...  # stopped early
 
-    Signal handlers can only be installed from the main thread; elsewhere this context does nothing.
+    A signal ignored on entry (``SIG_IGN``, e.g. SIGINT in a background job) stays ignored, and
+    one whose handler was not installed from Python is left alone (it could not be put back);
+    every handler replaced is restored on exit. Signal handlers can only be installed from the
+    main thread; elsewhere this context does nothing.
     """
 
     def __init__(self) -> None:
@@ -39,6 +46,9 @@ class Interruption:
     def __enter__(self) -> Interruption:
         try:
             for signum in _SIGNALS:
+                found = signal.getsignal(signum)
+                if found == signal.SIG_IGN or found is None:  # ignored on purpose, or not restorable
+                    continue
                 self._previous[signum] = signal.signal(signum, self._handle)
         except ValueError:  # not the main thread: leave the handlers alone
             self._restore()
