@@ -7,7 +7,12 @@ actions (torch seeded): the table reports the task's ``Task.eval_policy`` (greed
 RWARE, where EPyMARL's actor-critic results sample at test time and where greedy policies of
 these budgets score at or below random), with the other mode shown beside it:
 
-``tppo``            T-PPO as ``seqmarl train --algo ppo`` builds it (the task's zoo entry), no extractor
+``tppo``            T-PPO as shipped: as ``seqmarl train --algo ppo`` builds it (the task's zoo entry), no
+                    extractor; labelled with what its entry adds to the paper's T-PPO (e.g.
+                    "T-PPO + individual credit, no agent id, random order")
+``tppo-paper``      the paper's T-PPO (Algorithm 1 with SB3's PPO, team credit, the agent id, a fixed
+                    order, SB3's rollout buffer) with the entry's PPO settings: trained only where the
+                    entry adds something, else the same runs as ``tppo``
 ``tppo-attention``  the same with :class:`~seqmarl.AgentAttentionExtractor`
 ``tdqn``            T-DQN (``--algo dqn``), where actions are Discrete
 ``shared``          shared-policy PPO on SuperSuit (``benchmarks/shared_policy.py``): the same PPO
@@ -71,6 +76,7 @@ from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from shared_policy import homogenize, shared_policy_act, shared_policy_vec_env, team_reward_env
+from suite_stats import VERDICT_RULE, aggregate, normalised, plot_aggregate, probability_of_improvement, seed_estimates
 
 from seqmarl import AgentAttentionExtractor, distill, evaluate_decentralized, evaluate_joint
 from seqmarl.envs.families import NATIVE_BATCHES, make_family_batch
@@ -84,8 +90,8 @@ from seqmarl.zoo.hyperparams import load_entry_or_default
 #: ``--conf``: the zoo YAML (a folder of ``<algo>.yml`` or one file, as ``seqmarl train -conf``);
 #: ``None`` is seqmarl's ``zoo_configs``
 CONFIG: Path | None = None
-METHODS = ("tppo", "tppo-attention", "tdqn", "shared", "shared-team", "shared-id", "shared-bootstrap", "tppo-terminal",
-           "tppo-team", "noshare", "distilled")  # fmt: skip
+METHODS = ("tppo", "tppo-paper", "tppo-attention", "tdqn", "shared", "shared-team", "shared-id", "shared-bootstrap",
+           "tppo-terminal", "tppo-team", "noshare", "distilled")  # fmt: skip
 EVAL_SEED = 10_000
 #: the evaluation with sampled actions: its ``Task.eval_policy`` name and its result.json field
 STOCHASTIC = "stochastic"
@@ -262,6 +268,41 @@ def is_attention(policy_kwargs: dict[str, Any]) -> bool:
     return str(policy_kwargs.get("features_extractor_class", "")).endswith("AgentAttentionExtractor")
 
 
+#: what a zoo entry may add to the paper's T-PPO: ``(entry key, test on its value, label)``
+_DEVIATIONS: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
+    ("rollout_buffer_class", lambda v: str(v).endswith("IndividualCreditRolloutBuffer"), "individual credit"),
+    ("rollout_buffer_class", lambda v: str(v).endswith("ExpectileRolloutBuffer"), "expectile critic"),
+    ("agent_id", lambda v: v is False, "no agent id"),
+    ("share_actions", lambda v: v is False, "no shared actions"),
+    ("order", lambda v: v not in (None, "fixed"), "random order"),
+    ("include_state", lambda v: v is True, "global state"),
+)
+
+
+def entry_deviations(task: Task) -> list[str]:
+    """What the task's zoo entry adds to the paper's T-PPO (the extractor aside: ``tppo`` drops it)."""
+    entry = load_entry_or_default(task.algo, task.env_id, CONFIG)[1]
+    found = [label for key, test, label in _DEVIATIONS if key in entry and test(entry[key])]
+    if entry.get("rollout_buffer_class") and not found:
+        found.append(f"{str(entry['rollout_buffer_class']).rsplit('.', 1)[-1]}")
+    return found
+
+
+def method_label(method: str, task: Task) -> str:
+    """The name of what ran, for every table cell and column: T-PPO is the paper's; additions are named."""
+    if method == "tppo":
+        added = entry_deviations(task)
+        return "T-PPO" + (" + " + ", ".join(added) if added else "")
+    return METHOD_NAMES[method]
+
+
+METHOD_NAMES = {"tppo": "T-PPO", "tppo-paper": "T-PPO (paper)", "tppo-attention": "T-PPO + attention",
+                "tdqn": "T-DQN", "shared": "shared PPO (SuperSuit)", "shared-team": "shared PPO, team reward",
+                "shared-id": "shared PPO + agent id", "shared-bootstrap": "shared PPO, time limits bootstrapped",
+                "tppo-terminal": "T-PPO, time limits terminal", "tppo-team": "T-PPO, team credit",
+                "noshare": "T-PPO, no shared actions", "distilled": "distilled T-PPO"}  # fmt: skip
+
+
 def seqmarl_algo(run: Run) -> tuple[str, dict[str, Any]]:
     """The algorithm and the ``-params`` overrides of a seqmarl method.
 
@@ -271,7 +312,7 @@ def seqmarl_algo(run: Run) -> tuple[str, dict[str, Any]]:
     """
     algo = "dqn" if run.method == "tdqn" else run.task.algo
     overrides: dict[str, Any] = {}
-    if run.method in ("tppo", "tppo-attention", "tppo-terminal", "tppo-team", "noshare"):
+    if run.method in ("tppo", "tppo-paper", "tppo-attention", "tppo-terminal", "tppo-team", "noshare"):
         written = entry_policy_kwargs(algo, run.task.env_id)
         network = {k: v for k, v in written.items() if k not in EXTRACTOR_KEYS}
         overrides["policy_kwargs"] = network  # MLP, whatever extractor the zoo entry names
@@ -283,6 +324,9 @@ def seqmarl_algo(run: Run) -> tuple[str, dict[str, Any]]:
             overrides["agent_id"] = True  # the extractor's queries are made from the acting agent's id
     if run.method == "noshare":
         overrides["share_actions"] = False
+    if run.method == "tppo-paper":  # Algorithm 1 with SB3's PPO: what the entry adds, taken out
+        overrides.update({"rollout_buffer_class": None, "rollout_buffer_kwargs": None, "agent_id": True,
+                          "share_actions": True, "order": "fixed", "include_state": False})  # fmt: skip
     if run.method == "tppo-team":
         written = load_entry_or_default(algo, run.task.env_id, CONFIG)[1]
         if not str(written.get("rollout_buffer_class", "")).endswith("IndividualCreditRolloutBuffer"):
@@ -306,8 +350,12 @@ class Trainer:
     save: Callable[[Path], None] | None = None
 
 
-def build_seqmarl(run: Run) -> Trainer:
-    """T-PPO / T-DQN as ``seqmarl train`` builds them (the zoo entry, with the method's overrides)."""
+def build_seqmarl(run: Run, native_batch: bool = True) -> Trainer:
+    """T-PPO / T-DQN as ``seqmarl train`` builds them (the zoo entry, with the method's overrides).
+
+    :param native_batch: step the family's native batch where it has one (VMAS, JaxMARL), as
+        ``seqmarl train`` does; ``False`` steps one env object per copy, as the shared route does.
+    """
     algo, overrides = seqmarl_algo(run)
     config, env_kwargs = resolve_config(algo, run.task.env_id, overrides, run.task.env_kwargs, CONFIG)
     if config.options.team_reward != run.task.team_reward:
@@ -318,7 +366,7 @@ def build_seqmarl(run: Run) -> Trainer:
         return make_env(run.task.env_id, env_kwargs, config.parallel_wrappers)
 
     native = None
-    if not config.parallel_wrappers and NATIVE_BATCHES.get(run.task.env_id.partition("/")[0]):
+    if native_batch and not config.parallel_wrappers and has_native_batch(run.task):
 
         def native(num_envs: int, batch_seed: int | None) -> Any:
             return make_family_batch(run.task.env_id, num_envs, batch_seed, **env_kwargs)
@@ -397,6 +445,11 @@ def build_shared(run: Run) -> Trainer:
                    info)  # fmt: skip
 
 
+def has_native_batch(task: Task) -> bool:
+    """Whether ``seqmarl train`` steps the task's family as one native batch (VMAS, JaxMARL)."""
+    return bool(NATIVE_BATCHES.get(task.env_id.partition("/")[0]))
+
+
 def train(run: Run, trainer: Trainer) -> dict[str, Any]:
     """Train to the task's real-step budget, recording the curve; the final evaluations."""
     curve = CurveCallback(run, trainer.evaluate, trainer.real_steps_of)
@@ -417,16 +470,23 @@ def train(run: Run, trainer: Trainer) -> dict[str, Any]:
     return result
 
 
+#: the timing of T-PPO on one env object per copy where the family has a native batch
+OBJECTS = "tppo-env-objects"
+
+
 def timing(task_name: str, repeats: int, rollouts: int) -> dict[str, Any]:
     """Wall time per real step of T-PPO (the zoo entry) vs the shared route, interleaved, medians.
 
     Both train ``rollouts`` rollouts per repeat (collection and update) after a warm-up rollout;
     repeats alternate between the two, so machine load falls on both alike.
     """
+    task = TASKS[task_name]
     with TemporaryDirectory() as tmp:
-        methods = dict.fromkeys(["tppo", zoo_method(TASKS[task_name]), "shared"])  # MLP, the zoo entry's
+        methods = dict.fromkeys(["tppo", zoo_method(task), "shared"])  # MLP, the zoo entry's
         trainers = {m: (build_seqmarl if m != "shared" else build_shared)(Run(Path(tmp), task_name, m, 0))
                     for m in methods}  # fmt: skip
+        if has_native_batch(task):  # like for like: T-PPO stepping env objects, as the shared route does
+            trainers[OBJECTS] = build_seqmarl(Run(Path(tmp), task_name, zoo_method(task), 0), native_batch=False)
         per_step: dict[str, list[float]] = {m: [] for m in trainers}
         for trainer in trainers.values():  # with the run's callbacks: their cost is the method's
             trainer.model.learn(trainer.model.n_steps * trainer.vec_env.num_envs, callback=trainer.callbacks)  # warm-up
@@ -448,6 +508,9 @@ def timing(task_name: str, repeats: int, rollouts: int) -> dict[str, Any]:
     return {"task": task_name, "method": zoo, "ms_per_real_step": {m: 1e3 * v for m, v in medians.items()},
             "runs_ms": {m: [1e3 * x for x in v] for m, v in per_step.items()},
             "ratio": medians[zoo] / medians["shared"], "ratio_mlp": medians["tppo"] / medians["shared"],
+            # same stepping: both step one env object per copy; `ratio` is each on its best stepping
+            "ratio_same_stepping": medians.get(OBJECTS, medians[zoo]) / medians["shared"],
+            "native_batch": has_native_batch(task),
             "repeats": repeats, "rollouts": rollouts}  # fmt: skip
 
 
@@ -534,6 +597,8 @@ def run_task(root: Path, task_name: str, methods: list[str], seeds: list[int]) -
             run = Run(root, task_name, method, seed)
             if run.done or (method == "tdqn" and (not task.discrete or task.masked)):
                 continue  # DQN needs Discrete actions; SB3's DQN has no action masks
+            if method == "tppo-paper" and not entry_deviations(task):
+                continue  # the entry is the paper's T-PPO: the `tppo` runs are its runs
             if method == "distilled":
                 result = distill_tppo(run, root)
             else:
@@ -545,17 +610,15 @@ def run_task(root: Path, task_name: str, methods: list[str], seeds: list[int]) -
             print(f"{task_name:22} {method:15} seed {seed}: {shown}", flush=True)
 
 
-def pooled_std(a: list[float], b: list[float]) -> float:
-    return float(np.sqrt((np.var(a) + np.var(b)) / 2))
-
-
 def final_of(result: dict[str, Any], mode: str) -> dict[str, Any] | None:
     """A result.json's final evaluation of ``mode`` (``None``: the run predates sampled evaluations)."""
     return result if mode == "greedy" else result.get(STOCHASTIC)
 
 
-def method_rows(folder: Path, mode: str) -> dict[str, Any]:
-    """Per method: mean ± std over seeds of the ``mode`` final evaluations, win rate, time per real step."""
+def method_rows(folder: Path, mode: str, task: Task | None = None) -> dict[str, Any]:
+    """Per method over seeds, of the ``mode`` final evaluations: mean, std, IQM and their 95 % CIs,
+    win rate, time per real step; with ``task``, ``tppo-paper`` where the entry is the paper's T-PPO
+    is the ``tppo`` row (the same runs)."""
     rows: dict[str, Any] = {}
     for method in METHODS:
         results = [json.loads(p.read_text()) for p in sorted((folder / method).glob("*/result.json"))]
@@ -570,18 +633,27 @@ def method_rows(folder: Path, mode: str) -> dict[str, Any]:
                         "per_seed": finals, "win_rate": float(np.mean(wins)) if wins else None,
                         "wall_ms_per_real_step": 1e3 * float(np.median(walls)) if walls else None,
                         "train_cpu_s": float(np.median(cpus)) if cpus else None,
-                        "real_steps": results[0]["real_steps"]}  # fmt: skip
+                        "real_steps": results[0]["real_steps"], **seed_estimates(finals)}  # fmt: skip
+    if task is not None and "tppo" in rows and "tppo-paper" not in rows and not entry_deviations(task):
+        rows["tppo-paper"] = {**rows["tppo"], "same_runs_as": "tppo"}
     return rows
 
 
 def compare(folder: Path, rows: dict[str, Any], zoo: str, random: float | None, mode: str) -> dict[str, Any]:
-    """The zoo T-PPO against the shared route (verdict) and against its distilled students (gap)."""
+    """The zoo T-PPO against every other trained method (probability of improvement and verdict,
+    :data:`suite_stats.VERDICT_RULE`), the paper's T-PPO against the shared route, and the zoo
+    T-PPO against its distilled students (gap)."""
     entry: dict[str, Any] = {}
-    if zoo in rows and "shared" in rows:
-        t, s = rows[zoo], rows["shared"]
-        margin = pooled_std(t["per_seed"], s["per_seed"])
-        entry["tppo_vs_shared"] = ("better" if t["mean"] > s["mean"] + margin
-                                   else "tie" if t["mean"] >= s["mean"] - margin else "worse")  # fmt: skip
+    if zoo in rows:
+        entry["improvement"] = {m: probability_of_improvement(rows[zoo]["per_seed"], row["per_seed"])
+                                for m, row in rows.items()
+                                if m not in (zoo, "distilled") and row.get("same_runs_as") != zoo}  # fmt: skip
+        if "shared" in entry["improvement"]:
+            entry["tppo_vs_shared"] = entry["improvement"]["shared"]["verdict"]
+    if "tppo-paper" in rows and "shared" in rows:
+        paper = probability_of_improvement(rows["tppo-paper"]["per_seed"], rows["shared"]["per_seed"])
+        entry["tppo_paper_vs_shared"] = paper["verdict"]
+        entry["tppo_paper_improvement_over_shared"] = paper
     if zoo in rows and "distilled" in rows:
         gap = rows[zoo]["mean"] - rows["distilled"]["mean"]
         span = rows[zoo]["mean"] - (random or 0.0)
@@ -626,14 +698,15 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
                 table[task_name] = {**previous[task_name], "runs": previous[task_name].get("runs", f"kept from {out}")}
             continue
         mode, other = task.eval_policy, "stochastic" if task.eval_policy == "greedy" else "greedy"
-        rows = method_rows(folder, mode)
+        rows = method_rows(folder, mode, task)
         entry: dict[str, Any] = {"env_id": task.env_id, "team_reward": task.team_reward, "eval_policy": mode,
+                                 "labels": {m: method_label(m, task) for m in METHODS},
                                  "methods": rows, "shared_wrappers": list(task.shared_wrappers), "note": task.note,
                                  "runs": str(folder)}  # fmt: skip
         entry["random"] = cached_random_return(folder, task)
         zoo = entry["zoo_method"] = zoo_method(task)
         entry.update(compare(folder, rows, zoo, entry["random"], mode))
-        other_rows = method_rows(folder, other)
+        other_rows = method_rows(folder, other, task)
         if zoo in other_rows:  # runs older than the sampled evaluations have only the greedy one
             entry["other"] = {"eval_policy": other, "methods": other_rows,
                               **compare(folder, other_rows, zoo, entry["random"], other)}  # fmt: skip
@@ -653,36 +726,113 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
             entry["figure"] = f"none: {exc}"
         table[task_name] = entry
     print_table(table)
-    out.with_suffix(".md").write_text(markdown_table(table))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    over_tasks = aggregate_over_tasks(table, figures)
+    out.with_suffix(".md").write_text(headline_table(table, over_tasks))
+    out.with_name(out.stem + "_diagnostics.md").write_text(markdown_table(table))
     meta = {"command": " ".join(["OMP_NUM_THREADS=1", "python", *sys.argv]), "python": platform.python_version(),
-            "machine": platform.machine(),
+            "machine": platform.machine(), "verdict_rule": VERDICT_RULE,
             "real_steps": {k: next(iter(v["methods"].values()))["real_steps"]
                            for k, v in table.items() if v["methods"]}}  # fmt: skip
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"meta": meta, "tasks": table}, indent=2))
+    out.write_text(json.dumps({"meta": meta, "tasks": table, "aggregate": over_tasks}, indent=2))
     print(f"wrote {out}")
     return table
 
 
+#: the headline columns: the paper's T-PPO, T-PPO as shipped, the SB3 user's shared-policy route
+HEADLINE = ("tppo-paper", "tppo", "shared")
+
+
+def aggregate_over_tasks(table: dict[str, Any], figures: Path) -> dict[str, Any]:
+    """rliable's aggregates of the headline methods over the tasks that have all of them.
+
+    Scores are normalised per task from random (0) to the best headline method's mean (1); the
+    seeds every method has on every task (the first ``k``) make the stratified bootstrap's runs.
+    """
+    tasks = [name for name, entry in table.items()
+             if entry.get("random") is not None and all(m in entry["methods"] for m in HEADLINE)]  # fmt: skip
+    if not tasks:
+        return {"tasks": [], "note": "no task has every headline method and a random baseline"}
+    seeds = min(len(table[t]["methods"][m]["per_seed"]) for t in tasks for m in HEADLINE)
+    matrices: dict[str, np.ndarray] = {}
+    for method in HEADLINE:
+        columns = []
+        for name in tasks:
+            entry = table[name]
+            best = max(entry["methods"][m]["mean"] for m in HEADLINE)
+            columns.append(normalised(entry["methods"][method]["per_seed"][:seeds], entry["random"], best))
+        matrices[method] = np.stack(columns, axis=1)
+    labels = {"tppo-paper": "T-PPO (paper)", "tppo": "T-PPO as shipped", "shared": "shared PPO (SuperSuit)"}
+    result: dict[str, Any] = {"tasks": tasks, "seeds": seeds, "normalisation": "random 0, best headline mean 1",
+                              "methods": aggregate(matrices)}  # fmt: skip
+    figure = figures / "aggregate.png"
+    try:
+        result["figure"] = str(plot_aggregate(matrices, labels, figure,
+                                              f"{len(tasks)} tasks, {seeds} seeds each"))  # fmt: skip
+    except ImportError as exc:  # matplotlib missing where --report runs
+        result["figure"] = f"none: {exc}"
+    return result
+
+
+def _estimate_cell(row: dict[str, Any] | None, label: str | None = None) -> str:
+    """``mean [95 % CI]`` over seeds (the seed count where it is below 5), ``-`` for no runs."""
+    if row is None:
+        return "-"
+    ci = row.get("mean_ci")
+    cell = f"{row['mean']:.3g}" + (f" [{ci[0]:.3g}, {ci[1]:.3g}]" if ci else f" ± {row['std']:.2g}")
+    if row.get("win_rate") is not None:
+        cell += f", {100 * row['win_rate']:.0f} % won"
+    if row["seeds"] < 5:
+        cell += f" ({row['seeds']} seed{'s' if row['seeds'] > 1 else ''})"
+    if row.get("same_runs_as"):
+        cell = "= T-PPO as shipped"
+    return cell + (f" ({label})" if label else "")
+
+
+def headline_table(table: dict[str, Any], over_tasks: dict[str, Any]) -> str:
+    """The README's table: task, budget, random, the three headline methods, the verdict (rliable CIs)."""
+    lines = ["| task (evaluation) | real steps | random | T-PPO (paper) | T-PPO as shipped | shared PPO (SuperSuit) "
+             "| shipped vs shared: P(improvement) [95 % CI] |", "|---" * 7 + "|"]  # fmt: skip
+    for name, entry in table.items():
+        rows = entry["methods"]
+        real = next(iter(rows.values()))["real_steps"] if rows else 0
+        rand = "-" if entry.get("random") is None else f"{entry['random']:.3g}"
+        labels = entry.get("labels", {})
+        shipped = labels.get("tppo", "T-PPO")
+        added = shipped.removeprefix("T-PPO + ") if shipped != "T-PPO" else None
+        improvement = entry.get("improvement", {}).get("shared")
+        verdict_cell = "-" if improvement is None else (
+            f"**{improvement['verdict']}**: {improvement['p']:.2f} [{improvement['ci'][0]:.2f}, "
+            f"{improvement['ci'][1]:.2f}]")  # fmt: skip
+        shipped_cell = _estimate_cell(rows.get("tppo"), added and "+ " + added)
+        lines.append(f"| {name} ({entry.get('eval_policy', 'greedy')}) | {real:,} | {rand} | "
+                     f"{_estimate_cell(rows.get('tppo-paper'))} | {shipped_cell} "
+                     f"| {_estimate_cell(rows.get('shared'))} | {verdict_cell} |")  # fmt: skip
+    lines += ["", VERDICT_RULE, "Cells: mean over seeds [95 % stratified-bootstrap CI of the mean] (rliable); "
+              "IQMs and every method's row are in the JSON and in the diagnostics table."]  # fmt: skip
+    methods = over_tasks.get("methods")
+    if methods:
+        lines += ["", f"Over {len(over_tasks['tasks'])} tasks ({over_tasks['seeds']} seeds each, normalised random 0 "
+                  "-> best headline mean 1), IQM [95 % CI]: " + "; ".join(
+                      f"{m}: {v['iqm']['point']:.2f} [{v['iqm']['ci'][0]:.2f}, {v['iqm']['ci'][1]:.2f}]"
+                      for m, v in methods.items())]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
 def markdown_table(table: dict[str, Any]) -> str:
-    """The README's table: mean ± std over seeds (SMAX: win rate too), the verdict, the wall ratio.
+    """The diagnostics table (docs): every method, mean ± std and IQM over seeds, verdict, gap, wall ratios.
 
     One line per task in its reported evaluation mode, and one below it in the other mode where
-    it was measured (in italics: the verdict and gap the targets do not read).
+    it was measured (in italics). The cell of T-PPO as shipped names what its entry adds.
     """
-    names = {"tppo": "T-PPO", "tppo-attention": "T-PPO + attention", "tdqn": "T-DQN", "shared": "shared PPO",
-             "shared-team": "shared PPO, team reward", "shared-id": "shared PPO + agent id",
-             "shared-bootstrap": "shared PPO, time limits bootstrapped",
-             "tppo-terminal": "T-PPO, time limits terminal", "tppo-team": "T-PPO, team credit",
-             "noshare": "no shared actions",
-             "distilled": "distilled T-PPO"}  # fmt: skip
-    lines = ["| task | evaluation | real steps | random | " + " | ".join(names[m] for m in METHODS)
-             + " | zoo T-PPO vs shared | distilled gap | wall ratio |", "|---" * (len(METHODS) + 7) + "|"]  # fmt: skip
+    headers = ["T-PPO as shipped" if m == "tppo" else METHOD_NAMES[m] for m in METHODS]
+    lines = ["| task | evaluation | real steps | random | " + " | ".join(headers)
+             + " | shipped vs shared | distilled gap | wall ratio (same stepping / best stepping) |",
+             "|---" * (len(METHODS) + 7) + "|"]  # fmt: skip
     for task_name, entry in table.items():
         real = next(iter(entry["methods"].values()))["real_steps"] if entry["methods"] else 0
-        ratio = entry.get("wall_ratio_tppo_over_shared", entry.get("wall_ratio_in_runs"))
         rand = "-" if entry["random"] is None else f"{entry['random']:.3g}"
-        views = [(entry, task_name, "-" if ratio is None else f"{ratio:.2f}")]
+        views = [(entry, task_name, wall_ratio_cell(entry))]
         if "other" in entry:
             views.append((entry["other"], f"*{task_name}*", ""))
         for view, label, ratio_cell in views:
@@ -690,19 +840,36 @@ def markdown_table(table: dict[str, Any]) -> str:
             for method in METHODS:
                 row = view["methods"].get(method)
                 cell = "-" if row is None else f"{row['mean']:.3g} ± {row['std']:.2g}"
+                if row is not None and row.get("iqm") is not None:
+                    cell += f", IQM {row['iqm']:.3g}"
                 if row is not None and row["win_rate"] is not None:
                     cell += f" ({100 * row['win_rate']:.0f} % won)"
-                if row is not None and row["seeds"] < 3:  # a std over fewer seeds says little
+                if row is not None:
                     cell += f" ({row['seeds']} seed{'s' if row['seeds'] > 1 else ''})"
-                if row is not None and method == entry.get("zoo_method"):
-                    cell = f"**{cell}**"
+                if row is not None and row.get("same_runs_as"):
+                    cell = "= T-PPO as shipped"
+                if row is not None and method == "tppo" and entry.get("labels", {}).get("tppo", "T-PPO") != "T-PPO":
+                    cell += f" ({entry['labels']['tppo']})"
                 cells.append(cell)
             gap = view.get("distill_gap")
             gap_cell = "-" if gap is None else (f"{100 * gap:.1f} %" + (
                 f" ± {100 * view['distill_gap_se']:.1f}" if "distill_gap_se" in view else ""))  # fmt: skip
             lines.append(f"| {label} | {view.get('eval_policy', 'greedy')} | {real:,} | {rand} | " + " | ".join(cells)
                          + f" | {view.get('tppo_vs_shared', '-')} | {gap_cell} | {ratio_cell} |")  # fmt: skip
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n" + "\n" + VERDICT_RULE + "\n"
+
+
+def wall_ratio_cell(entry: dict[str, Any]) -> str:
+    """T-PPO's wall time per real step over the shared route's: stepping the same env objects, and each
+    on its best stepping (T-PPO on the family's native batch where it has one), from ``--timing``."""
+    timing = entry.get("timing") or {}
+    same, best = timing.get("ratio_same_stepping"), timing.get("ratio")
+    if same is None and best is None:
+        ratio = entry.get("wall_ratio_in_runs")
+        return "-" if ratio is None else f"{ratio:.2f} (in the runs)"
+    if same is None or abs(same - best) < 1e-12:
+        return f"{best:.2f} (both)"
+    return f"{same:.2f} / {best:.2f}"
 
 
 def print_table(table: dict[str, Any]) -> None:

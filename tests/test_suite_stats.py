@@ -1,0 +1,61 @@
+"""The benchmark suite's statistics (benchmarks/suite_stats.py): rliable's estimates and the verdict rule."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rliable")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import suite_stats
+from suite_stats import (
+    aggregate,
+    normalised,
+    plot_aggregate,
+    probability_of_improvement,
+    seed_estimates,
+    verdict,
+)
+
+
+@pytest.fixture(autouse=True)
+def fewer_bootstrap_samples(monkeypatch):
+    monkeypatch.setattr(suite_stats, "REPS", 2_000)  # the report's 10,000 take a minute on 2 cores
+
+
+def test_seed_estimates_are_the_mean_and_iqm_with_intervals_around_them():
+    scores = [0.1, 0.5, 0.52, 0.55, 0.9]
+    estimates = seed_estimates(scores)
+    assert estimates["mean"] == pytest.approx(np.mean(scores))
+    assert estimates["iqm"] == pytest.approx(np.mean([0.5, 0.52, 0.55]))  # the middle half of 5 seeds
+    for name in ("mean", "iqm"):
+        low, high = estimates[f"{name}_ci"]
+        assert min(scores) <= low <= estimates[name] <= high <= max(scores)
+    assert seed_estimates([0.3])["mean_ci"] is None  # no interval from one seed
+
+
+def test_the_verdict_reads_the_interval_of_the_probability_of_improvement():
+    clear = probability_of_improvement([0.9, 0.91, 0.92, 0.93, 0.94], [0.1, 0.2, 0.3, 0.4, 0.5])
+    assert clear["p"] == 1.0 and clear["verdict"] == "better" and clear["ci"][0] > 0.5
+    assert probability_of_improvement([0.1, 0.2, 0.3, 0.4, 0.5], [0.9, 0.91, 0.92, 0.93, 0.94])["verdict"] == "worse"
+    # one standard error apart, overlapping seeds: the old "mean beyond the pooled std" rule said better
+    close = probability_of_improvement([0.50, 0.60, 0.70, 0.80, 0.90], [0.45, 0.55, 0.65, 0.75, 0.85])
+    assert close["verdict"] == "tie" and close["ci"][0] < 0.5 < close["ci"][1]
+    assert probability_of_improvement([1.0, 1.0, 1.0], [1.0, 1.0, 1.0])["p"] == 0.5  # ties count one half
+    assert (verdict(0.51, 0.9), verdict(0.1, 0.49), verdict(0.4, 0.6)) == ("better", "worse", "tie")
+
+
+def test_aggregates_over_tasks_and_their_plots(tmp_path):
+    with pytest.raises(ValueError, match="above random"):
+        normalised([1.0], random=2.0, best=2.0)
+    np.testing.assert_allclose(normalised([-20.0, -25.0], random=-25.0, best=-20.0), [1.0, 0.0])
+    rng = np.random.default_rng(0)
+    good, poor = rng.uniform(0.8, 1.0, (5, 3)), rng.uniform(0.0, 0.3, (5, 3))
+    result = aggregate({"good": good, "poor": poor})
+    assert result["good"]["iqm"]["ci"][0] > result["poor"]["iqm"]["ci"][1]
+    assert result["good"]["mean"]["point"] == pytest.approx(good.mean())
+    assert result["poor"]["optimality_gap"]["point"] == pytest.approx(np.mean(1 - poor))
+    pytest.importorskip("matplotlib")
+    out = plot_aggregate({"good": good, "poor": poor}, {"good": "Good", "poor": "Poor"}, tmp_path / "agg.png", "t")
+    assert out.stat().st_size > 0 and (tmp_path / "agg_profiles.png").stat().st_size > 0
