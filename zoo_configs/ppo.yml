@@ -105,8 +105,7 @@ rware/rware-tiny-2ag-v2: &epymarl
   distill: {rollout: stochastic, n_samples: 50000, dagger_iterations: 3}
 # LBF 3p: the starting point above, each agent credited with its own reward and no agent id, as
 # the 2-player entry below; 66 sub-steps a multiple of 3, so every rollout holds whole rounds.
-# benchmarks/suite.py, 150,000 real steps, 3 seeds, sampled actions: 0.594 +- 0.118 against the
-# shared route's 0.682 +- 0.119 (a tie); with the team credit 0.315 +- 0.020.
+# The suite's figures: benchmarks/results/suite.md.
 lbf/Foraging-8x8-3p-3f-v3:
   <<: *epymarl
   n_timesteps: 450000  # 150,000 real steps, the suite's budget
@@ -114,42 +113,18 @@ lbf/Foraging-8x8-3p-3f-v3:
   rollout_buffer_class: seqmarl.algos.individual_credit.IndividualCreditRolloutBuffer  # + its callback
   agent_id: false
 
-# LBF 8x8-2p-3f, PPO settings found with `seqmarl train --algo ppo --env lbf/Foraging-8x8-2p-3f-v3
-# -optimize --n-trials 24 -n 100000 --eval-episodes 20 --n-evaluations 4 --n-startup-trials 8`
-# (trial 8 of 18, benchmarks/results/tune_lbf-2p/; that search scored greedy episodes and the team
-# credit), without its attention extractor, with individual credit and no agent id.
-# benchmarks/suite.py, 3 seeds, sampled actions (EPyMARL's convention): 0.893 +- 0.009 at 150,000
-# real steps against the shared route's 0.731 +- 0.054 (0.705 +- 0.152 vs 0.753 +- 0.089 at
-# 49,504); with the team credit 0.476 +- 0.096 at 49,504 (0.456 +- 0.028 with the agent id, the
-# attention extractor 0.303). README, "Real-env families". The learning-rate and entropy schedules
-# span n_timesteps: keep them together. Its cost: ~4x the CPU per real step of the entry above
-# (10 epochs of batch 64, 256 x 256).
+# LBF 8x8-2p-3f: the starting point above, as LBF 3p, so that T-PPO and the shared route (which
+# takes the entry's PPO settings) are compared untuned alike. The settings an optuna search found
+# for T-PPO (team credit, greedy scores) are benchmarks/results/tune_lbf-2p/best_hyperparams.yml;
+# the suite's figures: benchmarks/results/suite.md.
 lbf/Foraging-8x8-2p-3f-v3:
-  team_reward: sum
+  <<: *epymarl
   n_timesteps: 300000  # 150,000 real steps, the suite's budget
-  n_envs: 16
-  n_steps: 32
-  batch_size: 64
-  n_epochs: 10
-  learning_rate: lin_5.90483e-4
-  clip_range: 0.1
-  gae_lambda: 0.95  # per sub-step, as the search sampled it
-  vf_coef: 0.5
-  max_grad_norm: 5.0
-  ent_coef: 0.05
-  callbacks:
-    - seqmarl.zoo.callbacks.EntropyScheduleCallback: {start: 0.05, end: 0.0, end_fraction: 1.0}
-  marl_gamma: 0.99
-  order: random
-  policy_kwargs:
-    net_arch: [256, 256]
   # each agent credited with its own reward, as the shared route trains (the zoo adds the
   # buffer's callback where an entry or an optuna trial leaves it out)
   rollout_buffer_class: seqmarl.algos.individual_credit.IndividualCreditRolloutBuffer
   # LBF's observation lists the observer first: no agent id, one function for both agents
   agent_id: false
-  # the teacher's sampled actions as labels (evaluated with sampled actions), then DAgger rounds
-  distill: {rollout: stochastic, n_samples: 50000, dagger_iterations: 3}
 
 # mpe2's speaker-listener (2 agents, different spaces and roles). Starting point, not tuned.
 mpe2/simple_speaker_listener_v4:
