@@ -730,6 +730,8 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
     over_tasks = aggregate_over_tasks(table, figures)
     out.with_suffix(".md").write_text(headline_table(table, over_tasks))
     out.with_name(out.stem + "_diagnostics.md").write_text(markdown_table(table))
+    write_csv(out.with_suffix(".csv"), headline_rows(table))  # the docs' results page reads both
+    write_csv(out.with_name(out.stem + "_diagnostics.csv"), diagnostics_rows(table))
     meta = {"command": " ".join(["OMP_NUM_THREADS=1", "python", *sys.argv]), "python": platform.python_version(),
             "machine": platform.machine(), "verdict_rule": VERDICT_RULE,
             "real_steps": {k: next(iter(v["methods"].values()))["real_steps"]
@@ -789,46 +791,75 @@ def _estimate_cell(row: dict[str, Any] | None, label: str | None = None) -> str:
     return cell + (f" ({label})" if label else "")
 
 
-def headline_table(table: dict[str, Any], over_tasks: dict[str, Any]) -> str:
+Table = tuple[list[str], list[list[str]]]
+
+
+def headline_rows(table: dict[str, Any]) -> Table:
     """The README's table: task, budget, random, the three headline methods, the verdict (rliable CIs)."""
-    lines = ["| task (evaluation) | real steps | random | T-PPO (paper) | T-PPO as shipped | shared PPO (SuperSuit) "
-             "| shipped vs shared: P(improvement) [95 % CI] |", "|---" * 7 + "|"]  # fmt: skip
+    header = ["task (evaluation)", "real steps", "random", "T-PPO (paper)", "T-PPO as shipped",
+              "shared PPO (SuperSuit)", "shipped vs shared: P(improvement) [95 % CI]"]  # fmt: skip
+    lines = []
     for name, entry in table.items():
         rows = entry["methods"]
         real = next(iter(rows.values()))["real_steps"] if rows else 0
         rand = "-" if entry.get("random") is None else f"{entry['random']:.3g}"
-        labels = entry.get("labels", {})
-        shipped = labels.get("tppo", "T-PPO")
+        shipped = entry.get("labels", {}).get("tppo", "T-PPO")
         added = shipped.removeprefix("T-PPO + ") if shipped != "T-PPO" else None
         improvement = entry.get("improvement", {}).get("shared")
         verdict_cell = "-" if improvement is None else (
             f"**{improvement['verdict']}**: {improvement['p']:.2f} [{improvement['ci'][0]:.2f}, "
             f"{improvement['ci'][1]:.2f}]")  # fmt: skip
-        shipped_cell = _estimate_cell(rows.get("tppo"), added and "+ " + added)
-        lines.append(f"| {name} ({entry.get('eval_policy', 'greedy')}) | {real:,} | {rand} | "
-                     f"{_estimate_cell(rows.get('tppo-paper'))} | {shipped_cell} "
-                     f"| {_estimate_cell(rows.get('shared'))} | {verdict_cell} |")  # fmt: skip
-    lines += ["", VERDICT_RULE, "Cells: mean over seeds [95 % stratified-bootstrap CI of the mean] (rliable); "
-              "IQMs and every method's row are in the JSON and in the diagnostics table."]  # fmt: skip
+        lines.append([f"{name} ({entry.get('eval_policy', 'greedy')})", f"{real:,}", rand,
+                      _estimate_cell(rows.get("tppo-paper")), _estimate_cell(rows.get("tppo"), added and "+ " + added),
+                      _estimate_cell(rows.get("shared")), verdict_cell])  # fmt: skip
+    return header, lines
+
+
+def headline_notes(over_tasks: dict[str, Any]) -> list[str]:
+    """What the headline table's cells and verdicts mean, and the aggregate over tasks."""
+    notes = [VERDICT_RULE, "Cells: mean over seeds [95 % bootstrap CI of the mean] (rliable); the IQMs and every "
+             "method's row are in the JSON and in the diagnostics table."]  # fmt: skip
     methods = over_tasks.get("methods")
     if methods:
-        lines += ["", f"Over {len(over_tasks['tasks'])} tasks ({over_tasks['seeds']} seeds each, normalised random 0 "
-                  "-> best headline mean 1), IQM [95 % CI]: " + "; ".join(
-                      f"{m}: {v['iqm']['point']:.2f} [{v['iqm']['ci'][0]:.2f}, {v['iqm']['ci'][1]:.2f}]"
-                      for m, v in methods.items())]  # fmt: skip
-    return "\n".join(lines) + "\n"
+        notes.append(f"Over {len(over_tasks['tasks'])} tasks ({over_tasks['seeds']} seeds each, normalised random 0 "
+                     "-> best headline mean 1), IQM [95 % CI]: " + "; ".join(
+                         f"{m}: {v['iqm']['point']:.2f} [{v['iqm']['ci'][0]:.2f}, {v['iqm']['ci'][1]:.2f}]"
+                         for m, v in methods.items()))  # fmt: skip
+    return notes
 
 
-def markdown_table(table: dict[str, Any]) -> str:
+def render_markdown(rows: Table, notes: list[str]) -> str:
+    header, lines = rows
+    out = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
+    out += ["| " + " | ".join(line) + " |" for line in lines]
+    return "\n".join([*out, "", *notes]) + "\n"
+
+
+def write_csv(path: Path, rows: Table) -> None:
+    """The table as CSV, for the docs' ``csv-table`` (cells keep their reST-compatible ``**bold**``)."""
+    import csv
+
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(rows[0])
+        writer.writerows(rows[1])
+
+
+def headline_table(table: dict[str, Any], over_tasks: dict[str, Any]) -> str:
+    """:func:`headline_rows` in markdown, with :func:`headline_notes`."""
+    return render_markdown(headline_rows(table), headline_notes(over_tasks))
+
+
+def diagnostics_rows(table: dict[str, Any]) -> Table:
     """The diagnostics table (docs): every method, mean ± std and IQM over seeds, verdict, gap, wall ratios.
 
     One line per task in its reported evaluation mode, and one below it in the other mode where
     it was measured (in italics). The cell of T-PPO as shipped names what its entry adds.
     """
-    headers = ["T-PPO as shipped" if m == "tppo" else METHOD_NAMES[m] for m in METHODS]
-    lines = ["| task | evaluation | real steps | random | " + " | ".join(headers)
-             + " | shipped vs shared | distilled gap | wall ratio (same stepping / best stepping) |",
-             "|---" * (len(METHODS) + 7) + "|"]  # fmt: skip
+    header = ["task", "evaluation", "real steps", "random",
+              *["T-PPO as shipped" if m == "tppo" else METHOD_NAMES[m] for m in METHODS],
+              "shipped vs shared", "distilled gap", "wall ratio (same stepping / best stepping)"]  # fmt: skip
+    lines: list[list[str]] = []
     for task_name, entry in table.items():
         real = next(iter(entry["methods"].values()))["real_steps"] if entry["methods"] else 0
         rand = "-" if entry["random"] is None else f"{entry['random']:.3g}"
@@ -854,9 +885,14 @@ def markdown_table(table: dict[str, Any]) -> str:
             gap = view.get("distill_gap")
             gap_cell = "-" if gap is None else (f"{100 * gap:.1f} %" + (
                 f" ± {100 * view['distill_gap_se']:.1f}" if "distill_gap_se" in view else ""))  # fmt: skip
-            lines.append(f"| {label} | {view.get('eval_policy', 'greedy')} | {real:,} | {rand} | " + " | ".join(cells)
-                         + f" | {view.get('tppo_vs_shared', '-')} | {gap_cell} | {ratio_cell} |")  # fmt: skip
-    return "\n".join(lines) + "\n" + "\n" + VERDICT_RULE + "\n"
+            lines.append([label, view.get("eval_policy", "greedy"), f"{real:,}", rand, *cells,
+                          view.get("tppo_vs_shared", "-"), gap_cell, ratio_cell])  # fmt: skip
+    return header, lines
+
+
+def markdown_table(table: dict[str, Any]) -> str:
+    """:func:`diagnostics_rows` in markdown, with the verdict rule."""
+    return render_markdown(diagnostics_rows(table), [VERDICT_RULE])
 
 
 def wall_ratio_cell(entry: dict[str, Any]) -> str:
