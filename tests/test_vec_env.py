@@ -126,8 +126,8 @@ def assert_same(a, b, where=""):
         assert len(a) == len(b), where
         for k, (x, y) in enumerate(zip(a, b, strict=True)):
             assert_same(x, y, f"{where}[{k}]")
-    elif where.endswith(".episode.r"):  # see without_time
-        assert a == pytest.approx(b, rel=1e-5), f"{where}: {a!r} != {b!r}"
+    elif where.endswith(".episode.r"):  # see without_time; SB3's Monitor rounds to 6 decimals, VecMonitor does not
+        assert a == pytest.approx(b, rel=1e-5, abs=1e-6), f"{where}: {a!r} != {b!r}"
     else:
         assert a == b, f"{where}: {a!r} != {b!r}"
 
