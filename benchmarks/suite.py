@@ -903,6 +903,8 @@ def wall_ratio_cell(entry: dict[str, Any]) -> str:
     if same is None and best is None:
         ratio = entry.get("wall_ratio_in_runs")
         return "-" if ratio is None else f"{ratio:.2f} (in the runs)"
+    if same is None and timing.get("native_batch") is not False:  # timed before both were measured
+        return f"{best:.2f} (best stepping; same stepping not measured)"
     if same is None or abs(same - best) < 1e-12:
         return f"{best:.2f} (both)"
     return f"{same:.2f} / {best:.2f}"
