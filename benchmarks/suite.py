@@ -461,6 +461,7 @@ def train(run: Run, trainer: Trainer) -> dict[str, Any]:
     real, timesteps = trainer.real_steps_of(curve), int(trainer.model.num_timesteps)
     evaluations, returns, lengths = final_evaluations(trainer.evaluate, run.task)
     run.record(timesteps, real, returns, lengths)
+    result["label"] = method_label(run.method, run.task)  # what ran, as the zoo entry was then
     result.update({"real_steps": int(real), "sub_steps": timesteps, **evaluations,
                    "curve_eval_wall_s": curve.eval_wall, "n_agents": trainer.n_agents, **trainer.info})  # fmt: skip
     trainer.vec_env.close()
@@ -633,7 +634,8 @@ def method_rows(folder: Path, mode: str, task: Task | None = None) -> dict[str, 
                         "per_seed": finals, "win_rate": float(np.mean(wins)) if wins else None,
                         "wall_ms_per_real_step": 1e3 * float(np.median(walls)) if walls else None,
                         "train_cpu_s": float(np.median(cpus)) if cpus else None,
-                        "real_steps": results[0]["real_steps"], **seed_estimates(finals)}  # fmt: skip
+                        "real_steps": results[0]["real_steps"], **seed_estimates(finals),
+                        "labels": sorted({r["label"] for r in results if "label" in r})}  # fmt: skip
     if task is not None and "tppo" in rows and "tppo-paper" not in rows and not entry_deviations(task):
         rows["tppo-paper"] = {**rows["tppo"], "same_runs_as": "tppo"}
     return rows
@@ -678,6 +680,28 @@ def compare(folder: Path, rows: dict[str, Any], zoo: str, random: float | None, 
     return entry
 
 
+def restated(entry: dict[str, Any], task: Task) -> dict[str, Any]:
+    """A kept task's entry (runs not under the log folder) with this report's statistics and labels,
+    recomputed from its per-seed scores (the distillation gap and the curves stay as they were)."""
+    views = [entry, *([entry["other"]] if "other" in entry else [])]
+    zoo = entry.get("zoo_method", "tppo")
+    for view in views:
+        rows = view["methods"]
+        for row in rows.values():
+            row.update(seed_estimates(row["per_seed"]))
+        if "tppo" in rows and "tppo-paper" not in rows and not entry_deviations(task):
+            rows["tppo-paper"] = {**rows["tppo"], "same_runs_as": "tppo"}
+        if zoo in rows:
+            view["improvement"] = {m: probability_of_improvement(rows[zoo]["per_seed"], row["per_seed"])
+                                   for m, row in rows.items()
+                                   if m not in (zoo, "distilled") and row.get("same_runs_as") != zoo}  # fmt: skip
+            if "shared" in view["improvement"]:
+                view["tppo_vs_shared"] = view["improvement"]["shared"]["verdict"]
+    # labels as the runs recorded them; older runs recorded none: the current entry names them
+    entry["labels"] = entry.get("labels") or {m: method_label(m, task) for m in METHODS}
+    return entry
+
+
 def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str, Any]:
     """Gather the finished runs (and the interleaved timings, if measured): table, JSON, learning curves.
 
@@ -695,14 +719,21 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
         folder = root / task_name
         if not folder.is_dir():
             if task_name in previous:
-                table[task_name] = {**previous[task_name], "runs": previous[task_name].get("runs", f"kept from {out}")}
+                kept = {**previous[task_name], "runs": previous[task_name].get("runs", f"kept from {out}")}
+                table[task_name] = restated(kept, task)
             continue
         mode, other = task.eval_policy, "stochastic" if task.eval_policy == "greedy" else "greedy"
         rows = method_rows(folder, mode, task)
         entry: dict[str, Any] = {"env_id": task.env_id, "team_reward": task.team_reward, "eval_policy": mode,
-                                 "labels": {m: method_label(m, task) for m in METHODS},
+                                 "labels": {m: method_label(m, task) for m in METHODS},  # updated from the runs
                                  "methods": rows, "shared_wrappers": list(task.shared_wrappers), "note": task.note,
                                  "runs": str(folder)}  # fmt: skip
+        for method, row in rows.items():  # the label each run recorded (its zoo entry may have changed since)
+            if len(row["labels"]) == 1:
+                entry["labels"][method] = row["labels"][0]
+            elif len(row["labels"]) > 1:
+                raise ValueError(f"{folder / method}: its runs trained different configurations {row['labels']}; "
+                                 "move the older runs away.")  # fmt: skip
         entry["random"] = cached_random_return(folder, task)
         zoo = entry["zoo_method"] = zoo_method(task)
         entry.update(compare(folder, rows, zoo, entry["random"], mode))

@@ -21,12 +21,13 @@ from typing import Any
 
 import numpy as np
 
-#: bootstrap samples of every interval (fixed seed below: a report is reproducible)
-REPS = 10_000
+#: bootstrap samples of every interval (fixed seed below: a report is reproducible); rliable calls
+#: the estimator once per sample, so 2,000 keep a report of ~50 (task, method) pairs to a minute
+REPS = 2_000
 CONFIDENCE = 0.95
 VERDICT_RULE = (
     "Verdict: better when the 95 % bootstrap CI of the probability of improvement P(T-PPO > baseline) "
-    "lies above 0.5, worse when it lies below 0.5, tie when it contains 0.5 (rliable, 10,000 bootstrap "
+    "lies above 0.5, worse when it lies below 0.5, tie when it contains 0.5 (rliable, 2,000 bootstrap "
     "samples over seeds; P counts ties as one half)."
 )
 

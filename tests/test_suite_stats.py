@@ -21,7 +21,7 @@ from suite_stats import (
 
 @pytest.fixture(autouse=True)
 def fewer_bootstrap_samples(monkeypatch):
-    monkeypatch.setattr(suite_stats, "REPS", 2_000)  # the report's 10,000 take a minute on 2 cores
+    monkeypatch.setattr(suite_stats, "REPS", 500)  # fewer than the report's: a test needs no precise interval
 
 
 def test_seed_estimates_are_the_mean_and_iqm_with_intervals_around_them():
