@@ -135,11 +135,35 @@ def _json_values(node, numbers: list[float], strings: set[str]) -> None:
             _json_values(value, numbers, strings)
 
 
+def _subtrees(node, keys: frozenset[str]) -> list:
+    """The values of every dict key in ``keys``, at any depth (a key's subtree is not searched further)."""
+    found: list = []
+    if isinstance(node, dict):
+        for key, value in node.items():
+            if key in keys:
+                found.append(value)
+            else:
+                found += _subtrees(value, keys)
+    elif isinstance(node, list):
+        for value in node:
+            found += _subtrees(value, keys)
+    return found
+
+
 @functools.cache
-def json_values(path: str) -> tuple[tuple[float, ...], frozenset[str]]:
+def json_values(source: str) -> tuple[tuple[float, ...], frozenset[str]]:
+    """The numbers and strings of a cited JSON: ``path`` (all of it) or ``path#key,key`` (the subtrees of
+    those keys, at any depth: e.g. ``suite.json#smax-3m`` reads that task's entry only, so a number of
+    another task cannot match by chance)."""
+    path, _, keys = source.partition("#")
+    document = json.loads((ROOT / path).read_text())
+    if keys:
+        wanted = frozenset(k.strip() for k in keys.split(","))
+        document = _subtrees(document, wanted)
+        assert document, f"{path} has none of the keys {sorted(wanted)}"
     numbers: list[float] = []
     strings: set[str] = set()
-    _json_values(json.loads((ROOT / path).read_text()), numbers, strings)
+    _json_values(document, numbers, strings)
     return tuple(numbers), frozenset(strings)
 
 
@@ -181,7 +205,7 @@ def _column(name: str) -> int:
 
 
 def cited_jsons(row: list[str]) -> list[str]:
-    return re.findall(r"`([^`]+\.json)`", row[_column("source")])
+    return re.findall(r"`([^`]+\.json(?:#[^`]+)?)`", row[_column("source")])
 
 
 def _row_id(row: list[str]) -> str:
@@ -203,7 +227,7 @@ def test_summary_table_has_its_columns_and_rows():
 def test_cited_jsons_are_committed_results(row):
     for path in cited_jsons(row):
         assert path.startswith(RESULTS), f"{path} is not under {RESULTS}"
-        assert (ROOT / path).is_file(), f"{path} does not exist"
+        assert (ROOT / path.partition("#")[0]).is_file(), f"{path} does not exist"
         json_values(path)  # and it parses
     source = row[_column("source")]
     assert cited_jsons(row) or source in ("\u2014", "-", ""), f"source cell {source!r} names no JSON"
