@@ -196,3 +196,14 @@ def test_random_others_are_seeded_per_episode_alike_in_every_evaluation_path():
     assert batched == one_by_one
     others = {(step["a1"], step["a3"]) for episode in episodes for step in episode}
     assert len(others) > 1  # random, not one fixed action
+
+
+def test_the_others_stream_is_apart_from_the_envs_own_generator():
+    from gymnasium.utils import seeding
+
+    from seqmarl.sequential.teams import others_generator
+
+    # an env seeds its generator with seeding.np_random(seed): the others must not replay its draws
+    draws = [(others_generator(s).integers(6, size=20), seeding.np_random(s)[0].integers(6, size=20)) for s in range(5)]
+    assert not any(np.array_equal(ours, envs) for ours, envs in draws)
+    assert np.array_equal(others_generator(3).integers(6, size=20), others_generator(3).integers(6, size=20))

@@ -22,7 +22,7 @@ from seqmarl.sequential.contract import ContractLevel, EnvContract
 from seqmarl.sequential.encoding import SequentialEncoder
 from seqmarl.sequential.options import Order, SequentialOptions, TeamReward
 from seqmarl.sequential.round import RoundBatch, live_agents
-from seqmarl.sequential.teams import learner_rewards, other_actions
+from seqmarl.sequential.teams import learner_rewards, other_actions, others_generator
 
 
 def ended_by_termination(ended: Sequence[str], terminations: Mapping[str, Any]) -> bool:
@@ -153,6 +153,8 @@ class RoundEngine:
         #: teams: only the learners are in the rounds; the others act on the copy's latest results
         self._teams = options.learners is not None
         self._latest: list[Any] = [None] * self.num_envs
+        #: each copy's generator of ``others="random"`` (teams.others_generator of its reset seed)
+        self._others = [others_generator(None) for _ in range(self.num_envs if self._teams else 0)]
 
     def rng(self, i: int) -> np.random.Generator:
         """Copy ``i``'s order generator (seeded lazily, like gymnasium's ``np_random``)."""
@@ -171,6 +173,10 @@ class RoundEngine:
         :raises ValueError: if an env has no live agent after ``reset()``.
         """
         results = self.batch.reset(rows, seeds, reset_options, self.encoder.includes_state)
+        if self._teams:  # a seeded reset seeds the copy's others; an unseeded one goes on with its stream
+            for i, seed in zip(rows, seeds, strict=True):
+                if seed is not None:
+                    self._others[i] = others_generator(seed)
         lives = [live_agents(self.encoder.agents, result.agents) for result in results]
         for i, live, result in zip(rows, lives, results, strict=True):
             self.contract.check(result.agents, result.observations, live, 0, i)
@@ -232,7 +238,7 @@ class RoundEngine:
             for joint, i in zip(joints, ending, strict=True):
                 latest = self._latest[i]
                 joint.update(other_actions(self.options, self.spec.action_spaces.__getitem__, latest.agents,
-                                           latest.observations, latest.infos, self.rng(i)))  # fmt: skip
+                                           latest.observations, latest.infos, self._others[i]))  # fmt: skip
         parts = self.batch.step_parts(ending, joints, self.encoder.includes_state)
         try:
             for positions, results in parts:

@@ -16,7 +16,6 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from gymnasium.utils import seeding
 
 from seqmarl.sequential.options import SequentialOptions
 
@@ -104,15 +103,23 @@ def sample_action(
     return space.sample()
 
 
+#: the spawn key of the others' stream: apart from the env's own generator, seeded with the same integer
+_OTHERS_STREAM = (1,)
+
+
 def others_generator(seed: int | None) -> np.random.Generator:
     """The generator of ``others="random"`` for an episode reset with ``seed``: the one seeding rule.
 
-    In training it is the env copy's generator, which ``reset(seed=...)`` seeds this way (and
-    which also draws the copy's random acting orders); an evaluation or a distillation episode
-    reset with ``seed`` gets its own, so that an episode's others act alike whichever copy of a
-    batch plays it. ``None``: unseeded.
+    Its stream is derived from ``seed`` apart from the env's: PettingZoo envs seed their own
+    generator with ``seeding.np_random(seed)``, and drawing the others' actions from that same
+    stream would correlate them with the env's randomness (e.g. LBF's food positions). Training,
+    evaluation and distillation all draw an episode's others from ``others_generator(its reset
+    seed)``, so an episode's others act alike whichever path or copy of a batch plays it.
+    ``None``: unseeded.
     """
-    return seeding.np_random(seed)[0]
+    if seed is None:
+        return np.random.default_rng()
+    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=_OTHERS_STREAM))
 
 
 def other_actions(
