@@ -40,6 +40,7 @@ from optuna.storages.journal import JournalFileBackend
 from optuna.study import MaxTrialsCallback
 from optuna.trial import TrialState
 
+from seqmarl.sequential.teams import learner_agents
 from seqmarl.zoo.callbacks import TeamEvalCallback
 from seqmarl.zoo.experiment import UsageError, make_env, resolve_config, run_training
 from seqmarl.zoo.hyperparams import load_entry_or_default, with_overrides
@@ -238,7 +239,8 @@ def objective_fn(settings: SearchSettings) -> Any:
     config, _ = resolve_config(
         settings.algo, settings.env_id, settings.overrides, settings.env_kwargs, settings.config_dir
     )
-    n_agents = len(make_env(settings.env_id, settings.env_kwargs).possible_agents)
+    # the agents that take turns (a team's learners): n_timesteps counts their sub-steps
+    n_agents = len(learner_agents(make_env(settings.env_id, settings.env_kwargs).possible_agents, config.options))
     n_timesteps = settings.n_timesteps or config.n_timesteps
     eval_freq = max(1, n_timesteps // n_agents // settings.n_evaluations)
     sampler = HYPERPARAMS_SAMPLER[settings.algo]
