@@ -87,6 +87,8 @@ from seqmarl.zoo.callbacks import EVALUATIONS_FILE
 from seqmarl.zoo.experiment import build_model, build_vec_env, make_env, resolve_config
 from seqmarl.zoo.hyperparams import load_entry_or_default
 
+#: the label of a run that recorded none (it predates labels): it names no configuration
+UNLABELLED = "unknown (the run predates labels)"
 #: ``--conf``: the zoo YAML (a folder of ``<algo>.yml`` or one file, as ``seqmarl train -conf``);
 #: ``None`` is seqmarl's ``zoo_configs``
 CONFIG: Path | None = None
@@ -357,7 +359,7 @@ def build_seqmarl(run: Run, native_batch: bool = True) -> Trainer:
         ``seqmarl train`` does; ``False`` steps one env object per copy, as the shared route does.
     """
     algo, overrides = seqmarl_algo(run)
-    config, env_kwargs = resolve_config(algo, run.task.env_id, overrides, run.task.env_kwargs, CONFIG)
+    config, env_kwargs = resolved(run)
     if config.options.team_reward != run.task.team_reward:
         raise ValueError(f"{run.task.env_id}: the zoo entry trains on the {config.options.team_reward!r} team "
                          f"reward; the suite reports the {run.task.team_reward!r}: make them agree.")  # fmt: skip
@@ -388,7 +390,7 @@ def build_seqmarl(run: Run, native_batch: bool = True) -> Trainer:
     def save(path: Path) -> None:
         JointPolicy(model, eval_env, config.options).save(path)
 
-    info = {"algo": algo, "overrides": {k: str(v) for k, v in overrides.items()}}
+    info = {"algo": algo, "overrides": {k: str(v) for k, v in overrides.items()}, **configuration(run)}
     # real steps summed over the copies (the training env's counter; departures make rounds shorter)
     return Trainer(model, vec_env, evaluate, lambda _: int(sum(vec_env.get_attr("real_steps"))),
                    len(eval_env.possible_agents), list(config.callbacks), info, save)  # fmt: skip
@@ -396,10 +398,7 @@ def build_seqmarl(run: Run, native_batch: bool = True) -> Trainer:
 
 def build_shared(run: Run) -> Trainer:
     """Shared-policy PPO with T-PPO's settings (the zoo entry's PPO keys, MLP network)."""
-    written = entry_policy_kwargs(run.task.algo, run.task.env_id)
-    network = {k: v for k, v in written.items() if k not in EXTRACTOR_KEYS}  # the entry's MLP
-    config, env_kwargs = resolve_config(run.task.algo, run.task.env_id, {"policy_kwargs": network},
-                                        run.task.env_kwargs, CONFIG)  # fmt: skip
+    config, env_kwargs = resolved(run)
 
     def raw_env() -> Any:
         return make_env(run.task.env_id, env_kwargs, config.parallel_wrappers)
@@ -438,8 +437,7 @@ def build_shared(run: Run) -> Trainer:
     needed = tuple(getattr(config.model_kwargs.get("rollout_buffer_class"), "required_callbacks", ()))
     callbacks = [c for c in config.callbacks if not isinstance(c, needed)]
     info = {"algo": run.task.algo, "n_steps": kwargs["n_steps"], "gamma": kwargs["gamma"],
-            "gae_lambda": kwargs["gae_lambda"],
-            "wrappers": list(wrappers)}  # fmt: skip
+            "gae_lambda": kwargs["gae_lambda"], "wrappers": list(wrappers), **configuration(run)}  # fmt: skip
     # every slot steps once per real step
     return Trainer(model, vec_env, evaluate, lambda _: int(model.num_timesteps) // n_agents, n_agents, callbacks,
                    info)  # fmt: skip
@@ -448,6 +446,30 @@ def build_shared(run: Run) -> Trainer:
 def has_native_batch(task: Task) -> bool:
     """Whether ``seqmarl train`` steps the task's family as one native batch (VMAS, JaxMARL)."""
     return bool(NATIVE_BATCHES.get(task.env_id.partition("/")[0]))
+
+
+def resolved(run: Run) -> tuple[Any, dict[str, Any]]:
+    """The zoo config a method trains with (:func:`seqmarl_algo`'s overrides; the shared route takes the
+    entry's PPO keys and its MLP network) and the env kwargs."""
+    if run.method.startswith("shared"):
+        written = entry_policy_kwargs(run.task.algo, run.task.env_id)
+        network = {k: v for k, v in written.items() if k not in EXTRACTOR_KEYS}  # the entry's MLP
+        return resolve_config(run.task.algo, run.task.env_id, {"policy_kwargs": network}, run.task.env_kwargs,
+                              CONFIG)  # fmt: skip
+    algo, overrides = seqmarl_algo(run)
+    return resolve_config(algo, run.task.env_id, overrides, run.task.env_kwargs, CONFIG)
+
+
+def configuration(run: Run) -> dict[str, str]:
+    """What a run records of its configuration: the label of what ran and a short hash of what defines it
+    (the YAML entry as merged with the method's overrides, env kwargs, budget, method): runs of one
+    method that differ in it must not be pooled over seeds."""
+    import hashlib
+
+    config, env_kwargs = resolved(run)
+    text = json.dumps([config.raw, env_kwargs, run.task.real_steps, run.method], sort_keys=True, default=str)
+    return {"label": method_label(run.method, run.task),
+            "config_fingerprint": hashlib.sha1(text.encode()).hexdigest()[:12]}
 
 
 def train(run: Run, trainer: Trainer) -> dict[str, Any]:
@@ -461,7 +483,6 @@ def train(run: Run, trainer: Trainer) -> dict[str, Any]:
     real, timesteps = trainer.real_steps_of(curve), int(trainer.model.num_timesteps)
     evaluations, returns, lengths = final_evaluations(trainer.evaluate, run.task)
     run.record(timesteps, real, returns, lengths)
-    result["label"] = method_label(run.method, run.task)  # what ran, as the zoo entry was then
     result.update({"real_steps": int(real), "sub_steps": timesteps, **evaluations,
                    "curve_eval_wall_s": curve.eval_wall, "n_agents": trainer.n_agents, **trainer.info})  # fmt: skip
     trainer.vec_env.close()
@@ -635,8 +656,15 @@ def method_rows(folder: Path, mode: str, task: Task | None = None) -> dict[str, 
                         "wall_ms_per_real_step": 1e3 * float(np.median(walls)) if walls else None,
                         "train_cpu_s": float(np.median(cpus)) if cpus else None,
                         "real_steps": results[0]["real_steps"], **seed_estimates(finals),
-                        "labels": sorted({r["label"] for r in results if "label" in r})}  # fmt: skip
-    if task is not None and "tppo" in rows and "tppo-paper" not in rows and not entry_deviations(task):
+                        "labels": sorted({r.get("label", UNLABELLED) for r in results})}  # fmt: skip
+        # one configuration per method: seeds of different settings or budgets must not be pooled
+        for key in ("label", "config_fingerprint", "real_steps"):
+            found = {str(r.get(key, "none recorded")) for r in results}
+            if len(found) > 1:
+                raise ValueError(f"{folder / method}: its runs differ in {key} ({sorted(found)}); move the runs "
+                                 "of the other configuration away.")  # fmt: skip
+    # the paper's T-PPO is the shipped one where every shipped run recorded no addition
+    if "tppo" in rows and "tppo-paper" not in rows and rows["tppo"]["labels"] == ["T-PPO"]:
         rows["tppo-paper"] = {**rows["tppo"], "same_runs_as": "tppo"}
     return rows
 
@@ -689,16 +717,15 @@ def restated(entry: dict[str, Any], task: Task) -> dict[str, Any]:
         rows = view["methods"]
         for row in rows.values():
             row.update(seed_estimates(row["per_seed"]))
-        if "tppo" in rows and "tppo-paper" not in rows and not entry_deviations(task):
-            rows["tppo-paper"] = {**rows["tppo"], "same_runs_as": "tppo"}
         if zoo in rows:
             view["improvement"] = {m: probability_of_improvement(rows[zoo]["per_seed"], row["per_seed"])
                                    for m, row in rows.items()
                                    if m not in (zoo, "distilled") and row.get("same_runs_as") != zoo}  # fmt: skip
             if "shared" in view["improvement"]:
                 view["tppo_vs_shared"] = view["improvement"]["shared"]["verdict"]
-    # labels as the runs recorded them; older runs recorded none: the current entry names them
-    entry["labels"] = entry.get("labels") or {m: method_label(m, task) for m in METHODS}
+    # labels as the runs recorded them; runs of an older report recorded none, and today's entry may
+    # not be what they trained: they are named as such, and no paper column is made from them
+    entry["labels"] = entry.get("labels") or dict.fromkeys(entry["methods"], UNLABELLED)
     return entry
 
 
@@ -729,11 +756,7 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
                                  "methods": rows, "shared_wrappers": list(task.shared_wrappers), "note": task.note,
                                  "runs": str(folder)}  # fmt: skip
         for method, row in rows.items():  # the label each run recorded (its zoo entry may have changed since)
-            if len(row["labels"]) == 1:
-                entry["labels"][method] = row["labels"][0]
-            elif len(row["labels"]) > 1:
-                raise ValueError(f"{folder / method}: its runs trained different configurations {row['labels']}; "
-                                 "move the older runs away.")  # fmt: skip
+            entry["labels"][method] = row["labels"][0]
         entry["random"] = cached_random_return(folder, task)
         zoo = entry["zoo_method"] = zoo_method(task)
         entry.update(compare(folder, rows, zoo, entry["random"], mode))
@@ -783,9 +806,11 @@ def aggregate_over_tasks(table: dict[str, Any], figures: Path) -> dict[str, Any]
     seeds every method has on every task (the first ``k``) make the stratified bootstrap's runs.
     """
     tasks = [name for name, entry in table.items()
-             if entry.get("random") is not None and all(m in entry["methods"] for m in HEADLINE)]  # fmt: skip
+             if entry.get("random") is not None and all(m in entry["methods"] for m in HEADLINE)
+             and max(entry["methods"][m]["mean"] for m in HEADLINE) > entry["random"]]  # fmt: skip
+    left_out = [name for name in table if name not in tasks]  # no paper column, no random baseline, or none above it
     if not tasks:
-        return {"tasks": [], "note": "no task has every headline method and a random baseline"}
+        return {"tasks": [], "left_out": left_out, "note": "no task has every headline method above a random baseline"}
     seeds = min(len(table[t]["methods"][m]["per_seed"]) for t in tasks for m in HEADLINE)
     matrices: dict[str, np.ndarray] = {}
     for method in HEADLINE:
@@ -796,7 +821,8 @@ def aggregate_over_tasks(table: dict[str, Any], figures: Path) -> dict[str, Any]
             columns.append(normalised(entry["methods"][method]["per_seed"][:seeds], entry["random"], best))
         matrices[method] = np.stack(columns, axis=1)
     labels = {"tppo-paper": "T-PPO (paper)", "tppo": "T-PPO as shipped", "shared": "shared PPO (SuperSuit)"}
-    result: dict[str, Any] = {"tasks": tasks, "seeds": seeds, "normalisation": "random 0, best headline mean 1",
+    result: dict[str, Any] = {"tasks": tasks, "left_out": left_out, "seeds": seeds,
+                              "normalisation": "random 0, best headline mean 1",
                               "methods": aggregate(matrices)}  # fmt: skip
     figure = figures / "aggregate.png"
     try:
@@ -834,14 +860,17 @@ def headline_rows(table: dict[str, Any]) -> Table:
         rows = entry["methods"]
         real = next(iter(rows.values()))["real_steps"] if rows else 0
         rand = "-" if entry.get("random") is None else f"{entry['random']:.3g}"
-        shipped = entry.get("labels", {}).get("tppo", "T-PPO")
-        added = shipped.removeprefix("T-PPO + ") if shipped != "T-PPO" else None
+        zoo = entry.get("zoo_method", "tppo")  # the method the verdict compares
+        shipped = entry.get("labels", {}).get(zoo, "T-PPO")
+        added = shipped.removeprefix("T-PPO + ") if shipped.startswith("T-PPO + ") else (
+            None if shipped == "T-PPO" else shipped)  # fmt: skip
         improvement = entry.get("improvement", {}).get("shared")
         verdict_cell = "-" if improvement is None else (
             f"**{improvement['verdict']}**: {improvement['p']:.2f} [{improvement['ci'][0]:.2f}, "
             f"{improvement['ci'][1]:.2f}]")  # fmt: skip
         lines.append([f"{name} ({entry.get('eval_policy', 'greedy')})", f"{real:,}", rand,
-                      _estimate_cell(rows.get("tppo-paper")), _estimate_cell(rows.get("tppo"), added and "+ " + added),
+                      _estimate_cell(rows.get("tppo-paper")),
+                      _estimate_cell(rows.get(zoo), added and (added if added == UNLABELLED else "+ " + added)),
                       _estimate_cell(rows.get("shared")), verdict_cell])  # fmt: skip
     return header, lines
 
@@ -852,7 +881,8 @@ def headline_notes(over_tasks: dict[str, Any]) -> list[str]:
              "method's row are in the JSON and in the diagnostics table."]  # fmt: skip
     methods = over_tasks.get("methods")
     if methods:
-        notes.append(f"Over {len(over_tasks['tasks'])} tasks ({over_tasks['seeds']} seeds each, normalised random 0 "
+        notes.append(f"Over {len(over_tasks['tasks'])} tasks ({', '.join(over_tasks['tasks'])}; "
+                     f"{over_tasks['seeds']} seeds each, normalised random 0 "
                      "-> best headline mean 1), IQM [95 % CI]: " + "; ".join(
                          f"{m}: {v['iqm']['point']:.2f} [{v['iqm']['ci'][0]:.2f}, {v['iqm']['ci'][1]:.2f}]"
                          for m, v in methods.items()))  # fmt: skip

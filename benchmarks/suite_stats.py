@@ -3,7 +3,9 @@
 Per task and method, over seeds: the mean and the interquartile mean (IQM) with 95 %
 stratified-bootstrap confidence intervals; between two methods, the probability of improvement
 ``P(X > Y)`` (the chance that a run of ``X`` scores above a run of ``Y``, ties counting half) with
-its 95 % bootstrap CI. The verdict :data:`VERDICT_RULE` reads that CI. Over tasks, scores
+its 95 % bootstrap CI, and the exact Mann-Whitney U test of the same statistic, whose p-value
+decides the verdict (:data:`VERDICT_RULE`): a percentile bootstrap over 3 to 5 seeds is too
+narrow to decide alone (3 runs that all beat 3 others give the interval [1, 1]). Over tasks, scores
 normalised random -> best are aggregated (IQM, mean, median, optimality gap) with stratified
 bootstrap CIs and drawn as rliable's interval plot and performance profiles.
 
@@ -25,10 +27,14 @@ import numpy as np
 #: the estimator once per sample, so 2,000 keep a report of ~50 (task, method) pairs to a minute
 REPS = 2_000
 CONFIDENCE = 0.95
+#: the level of the verdict's test
+ALPHA = 0.05
 VERDICT_RULE = (
-    "Verdict: better when the 95 % bootstrap CI of the probability of improvement P(T-PPO > baseline) "
-    "lies above 0.5, worse when it lies below 0.5, tie when it contains 0.5 (rliable, 2,000 bootstrap "
-    "samples over seeds; P counts ties as one half)."
+    "Verdict: better (worse) when T-PPO's probability of improvement over the baseline, P(T-PPO > "
+    "baseline), is above (below) 0.5 and an exact two-sided Mann-Whitney U test of the per-seed scores "
+    "rejects 'no difference' at alpha = 0.05; tie otherwise. P is the Mann-Whitney statistic U / (n m) "
+    "(ties count one half), shown with its 95 % bootstrap CI (rliable, 2,000 samples). With 3 seeds a "
+    "side no result can reach alpha = 0.05 (the smallest p is 0.1): a verdict needs 4 or more."
 )
 
 
@@ -76,10 +82,13 @@ def seed_estimates(per_seed: Sequence[float]) -> dict[str, Any]:
 
 
 def probability_of_improvement(x: Sequence[float], y: Sequence[float]) -> dict[str, Any]:
-    """``P(X > Y)`` of two methods' per-seed scores on one task, with its 95 % bootstrap CI and verdict.
+    """``P(X > Y)`` of two methods' per-seed scores on one task, its 95 % bootstrap CI, the test and the verdict.
 
-    :return: ``{"p": p, "ci": [lo, hi], "verdict": "better" | "tie" | "worse", "seeds": [len(x), len(y)]}``.
+    :return: ``{"p": P, "ci": [lo, hi], "p_value": the exact two-sided Mann-Whitney p, "verdict":
+        "better" | "tie" | "worse", "seeds": [len(x), len(y)]}``.
     """
+    from scipy import stats
+
     library, metrics = _rliable()
     a = np.asarray(x, dtype=np.float64).reshape(-1, 1)
     b = np.asarray(y, dtype=np.float64).reshape(-1, 1)
@@ -89,16 +98,21 @@ def probability_of_improvement(x: Sequence[float], y: Sequence[float]) -> dict[s
             random_state=_state(),
         )  # fmt: skip
     low, high = (float(v) for v in np.ravel(intervals["x,y"]))
-    return {"p": float(points["x,y"]), "ci": [low, high], "verdict": verdict(low, high), "seeds": [len(a), len(b)]}
+    p = float(points["x,y"])
+    if len(a) < 2 or len(b) < 2 or (np.ptp(np.concatenate([a, b])) == 0):
+        p_value = 1.0  # one seed a side, or every score equal: nothing to test
+    else:  # exact: every split of the pooled scores (252 for 5 + 5), ties included
+        exact = stats.PermutationMethod(n_resamples=100_000, random_state=0)
+        p_value = float(stats.mannwhitneyu(a.ravel(), b.ravel(), alternative="two-sided", method=exact).pvalue)
+    return {"p": p, "ci": [low, high], "p_value": p_value, "verdict": verdict(p, p_value),
+            "seeds": [len(a), len(b)]}  # fmt: skip
 
 
-def verdict(low: float, high: float) -> str:
-    """:data:`VERDICT_RULE` on the CI ``[low, high]`` of a probability of improvement."""
-    if low > 0.5:
-        return "better"
-    if high < 0.5:
-        return "worse"
-    return "tie"
+def verdict(p: float, p_value: float) -> str:
+    """:data:`VERDICT_RULE`: the direction of ``p`` (the probability of improvement), where the test rejects."""
+    if p_value >= ALPHA or p == 0.5:
+        return "tie"
+    return "better" if p > 0.5 else "worse"
 
 
 def normalised(scores: Sequence[float], random: float, best: float) -> np.ndarray:
@@ -160,6 +174,7 @@ def plot_aggregate(matrices: Mapping[str, np.ndarray], labels: Mapping[str, str]
     figure.savefig(out, bbox_inches="tight", dpi=120)
     plt.close(figure)
     taus = np.linspace(-0.25, 1.25, 61)
+    np.random.seed(0)  # rliable's profile bootstrap takes no generator: the global one, seeded
     with _quiet():
         profiles, profile_cis = library.create_performance_profile(named, taus, reps=min(REPS, 2_000))
     fig, ax = plt.subplots(figsize=(6, 4))

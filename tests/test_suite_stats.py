@@ -35,15 +35,20 @@ def test_seed_estimates_are_the_mean_and_iqm_with_intervals_around_them():
     assert seed_estimates([0.3])["mean_ci"] is None  # no interval from one seed
 
 
-def test_the_verdict_reads_the_interval_of_the_probability_of_improvement():
+def test_the_verdict_is_the_exact_test_in_the_direction_of_the_probability_of_improvement():
     clear = probability_of_improvement([0.9, 0.91, 0.92, 0.93, 0.94], [0.1, 0.2, 0.3, 0.4, 0.5])
     assert clear["p"] == 1.0 and clear["verdict"] == "better" and clear["ci"][0] > 0.5
+    assert clear["p_value"] == pytest.approx(2 / 252)  # exact: 2 of the 252 splits of 5 + 5 are as extreme
     assert probability_of_improvement([0.1, 0.2, 0.3, 0.4, 0.5], [0.9, 0.91, 0.92, 0.93, 0.94])["verdict"] == "worse"
     # one standard error apart, overlapping seeds: the old "mean beyond the pooled std" rule said better
     close = probability_of_improvement([0.50, 0.60, 0.70, 0.80, 0.90], [0.45, 0.55, 0.65, 0.75, 0.85])
     assert close["verdict"] == "tie" and close["ci"][0] < 0.5 < close["ci"][1]
+    # 3 seeds a side that all win: the bootstrap interval is [1, 1], yet no test can reject at 0.05
+    three = probability_of_improvement([0.9, 0.91, 0.92], [0.1, 0.2, 0.3])
+    assert three["ci"] == [1.0, 1.0] and three["p_value"] == pytest.approx(0.1) and three["verdict"] == "tie"
+    assert probability_of_improvement([0.9], [0.1])["verdict"] == "tie"  # one seed a side
     assert probability_of_improvement([1.0, 1.0, 1.0], [1.0, 1.0, 1.0])["p"] == 0.5  # ties count one half
-    assert (verdict(0.51, 0.9), verdict(0.1, 0.49), verdict(0.4, 0.6)) == ("better", "worse", "tie")
+    assert (verdict(0.8, 0.01), verdict(0.2, 0.01), verdict(0.8, 0.2)) == ("better", "worse", "tie")
 
 
 def test_aggregates_over_tasks_and_their_plots(tmp_path):
