@@ -747,6 +747,9 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
         if not folder.is_dir():
             if task_name in previous:
                 kept = {**previous[task_name], "runs": previous[task_name].get("runs", f"kept from {out}")}
+                if task_name in timings:  # timed again since: the interleaved medians to report
+                    kept["wall_ratio_tppo_over_shared"] = timings[task_name]["ratio"]
+                    kept["timing"] = timings[task_name]
                 table[task_name] = restated(kept, task)
             continue
         mode, other = task.eval_policy, "stochastic" if task.eval_policy == "greedy" else "greedy"
