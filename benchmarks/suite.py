@@ -657,8 +657,9 @@ def method_rows(folder: Path, mode: str, task: Task | None = None) -> dict[str, 
                         "train_cpu_s": float(np.median(cpus)) if cpus else None,
                         "real_steps": results[0]["real_steps"], **seed_estimates(finals),
                         "labels": sorted({r.get("label", UNLABELLED) for r in results})}  # fmt: skip
-        # one configuration per method: seeds of different settings or budgets must not be pooled
-        for key in ("label", "config_fingerprint", "real_steps"):
+        # one configuration per method: seeds of different settings or budgets (in the fingerprint) must
+        # not be pooled; the real steps trained overshoot the budget by a few where rounds end late
+        for key in ("label", "config_fingerprint"):
             found = {str(r.get(key, "none recorded")) for r in results}
             if len(found) > 1:
                 raise ValueError(f"{folder / method}: its runs differ in {key} ({sorted(found)}); move the runs "
