@@ -88,7 +88,7 @@ from seqmarl.zoo.experiment import build_model, build_vec_env, make_env, resolve
 from seqmarl.zoo.hyperparams import load_entry_or_default
 
 #: the label of a run that recorded none (it predates labels): it names no configuration
-UNLABELLED = "unknown (the run predates labels)"
+UNLABELLED = "label not recorded: runs of an earlier report"
 #: ``--conf``: the zoo YAML (a folder of ``<algo>.yml`` or one file, as ``seqmarl train -conf``);
 #: ``None`` is seqmarl's ``zoo_configs``
 CONFIG: Path | None = None
