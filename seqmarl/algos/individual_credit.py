@@ -29,10 +29,9 @@ else are SB3's PPO, unmodified; ``credit="team"`` gives back SB3's GAE exactly (
 
 This is not the sequential transformation's objective any more: an agent's advantage leaves out
 what its action earns the others (the independent learners' credit, with the previous actions
-still visible). Use it where the agents' own rewards are aligned with the team's, as on LBF
-(T-PPO, sampled actions, 3 seeds: 0.705 instead of 0.476 on 2 players, 0.594 instead of 0.315 on
-3; ``benchmarks/results/suite_lbf_credit_attempts.jsonl``); keep the team credit where they are
-not.
+still visible). Use it where the agents' own rewards are aligned with the team's, as on LBF (the suite's
+figures, with and without it: ``benchmarks/results/suite.md``); keep the team credit where they
+are not.
 
 Where an agent's chain ends:
 
