@@ -670,17 +670,21 @@ def method_rows(folder: Path, mode: str, task: Task | None = None) -> dict[str, 
     return rows
 
 
+def improvements(rows: dict[str, Any], zoo: str) -> dict[str, Any]:
+    """The zoo T-PPO's probability of improvement over every other trained method, and its verdict
+    against the shared route (``improvement``, ``tppo_vs_shared``; empty without the zoo T-PPO)."""
+    if zoo not in rows:
+        return {}
+    found = {m: probability_of_improvement(rows[zoo]["per_seed"], row["per_seed"]) for m, row in rows.items()
+             if m not in (zoo, "distilled") and row.get("same_runs_as") != zoo}  # fmt: skip
+    return {"improvement": found, **({"tppo_vs_shared": found["shared"]["verdict"]} if "shared" in found else {})}
+
+
 def compare(folder: Path, rows: dict[str, Any], zoo: str, random: float | None, mode: str) -> dict[str, Any]:
     """The zoo T-PPO against every other trained method (probability of improvement and verdict,
     :data:`suite_stats.VERDICT_RULE`), the paper's T-PPO against the shared route, and the zoo
     T-PPO against its distilled students (gap)."""
-    entry: dict[str, Any] = {}
-    if zoo in rows:
-        entry["improvement"] = {m: probability_of_improvement(rows[zoo]["per_seed"], row["per_seed"])
-                                for m, row in rows.items()
-                                if m not in (zoo, "distilled") and row.get("same_runs_as") != zoo}  # fmt: skip
-        if "shared" in entry["improvement"]:
-            entry["tppo_vs_shared"] = entry["improvement"]["shared"]["verdict"]
+    entry: dict[str, Any] = improvements(rows, zoo)
     if "tppo-paper" in rows and "shared" in rows:
         paper = probability_of_improvement(rows["tppo-paper"]["per_seed"], rows["shared"]["per_seed"])
         entry["tppo_paper_vs_shared"] = paper["verdict"]
@@ -718,12 +722,7 @@ def restated(entry: dict[str, Any], task: Task) -> dict[str, Any]:
         rows = view["methods"]
         for row in rows.values():
             row.update(seed_estimates(row["per_seed"]))
-        if zoo in rows:
-            view["improvement"] = {m: probability_of_improvement(rows[zoo]["per_seed"], row["per_seed"])
-                                   for m, row in rows.items()
-                                   if m not in (zoo, "distilled") and row.get("same_runs_as") != zoo}  # fmt: skip
-            if "shared" in view["improvement"]:
-                view["tppo_vs_shared"] = view["improvement"]["shared"]["verdict"]
+        view.update(improvements(rows, zoo))
     # labels as the runs recorded them; runs of an older report recorded none, and today's entry may
     # not be what they trained: they are named as such, and no paper column is made from them
     entry["labels"] = entry.get("labels") or dict.fromkeys(entry["methods"], UNLABELLED)

@@ -267,19 +267,17 @@ def _per_sub_step(entry: dict[str, Any], n_turns: int | None) -> None:
 
     :param n_turns: the sub-steps of a real step: the agents that take turns (a team's learners).
     """
-    if "marl_gamma" in entry:
-        if "gamma" in entry:
-            raise ValueError("Set either `marl_gamma` (multi-agent discount) or `gamma` (per sub-step), not both.")
+    # the discount and GAE's lambda both decay once per sub-step: per real step they are x ** n
+    for per_real_step, per_sub_step in _PER_REAL_STEP_KEYS.items():
+        if per_real_step not in entry:
+            continue
+        if per_sub_step in entry:
+            raise ValueError(
+                f"Set either `{per_real_step}` (per real step) or `{per_sub_step}` (per sub-step), not both."
+            )
         if n_turns is None:
-            raise ValueError("`marl_gamma` needs n_agents to compute gamma ** (1 / n_agents).")
-        entry["gamma"] = transformed_gamma(float(entry.pop("marl_gamma")), n_turns)
-    if "marl_gae_lambda" in entry:
-        # GAE's lambda, like the discount, decays once per sub-step: per real step it is lambda ** n
-        if "gae_lambda" in entry:
-            raise ValueError("Set either `marl_gae_lambda` (per real step) or `gae_lambda` (per sub-step), not both.")
-        if n_turns is None:
-            raise ValueError("`marl_gae_lambda` needs n_agents to compute gae_lambda ** (1 / n_agents).")
-        entry["gae_lambda"] = transformed_gamma(float(entry.pop("marl_gae_lambda")), n_turns)
+            raise ValueError(f"`{per_real_step}` needs n_agents to compute {per_sub_step} ** (1 / n_agents).")
+        entry[per_sub_step] = transformed_gamma(float(entry.pop(per_real_step)), n_turns)
 
 
 def load_config(
