@@ -11,12 +11,12 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from seqmarl import checks
 from seqmarl.joint import JointPolicy
-from seqmarl.sequential.backends import EnvBatch
+from seqmarl.sequential.backends import EnvBatch, LocalEnvBatch
 from seqmarl.sequential.env import SequentialEnv
 from seqmarl.sequential.options import SequentialOptions
 from seqmarl.sequential.parallel import as_parallel_env
-from seqmarl.sequential.round import live_agents
-from seqmarl.sequential.teams import learner_agents, learner_rewards, other_actions, others_generator
+from seqmarl.sequential.real_step import RealStepper
+from seqmarl.sequential.teams import learner_agents
 from seqmarl.sequential.vec_env import SequentialVecEnv
 
 #: ``act(observations) -> {agent: action}``: a deterministic joint policy, as an exact scorer takes it
@@ -105,6 +105,75 @@ class WinRate:
         return self.won / self.episodes if self.episodes else None
 
 
+#: ``act(results, lives) -> actions``: one ``{agent: action}`` per copy, given each copy's latest
+#: PettingZoo results (:class:`~seqmarl.sequential.backends.ResetResult` or ``StepResult``) and
+#: its live agents (the copies still playing, in copy order)
+BatchActFn = Callable[[Sequence[Any], Sequence[list[str]]], Sequence[dict[str, Any]]]
+
+
+def play_batch_episodes(
+    batch: EnvBatch,
+    possible_agents: Sequence[str],
+    act: BatchActFn,
+    options: SequentialOptions,
+    n_episodes: int,
+    seed: int | None = None,
+    max_episode_steps: int | None = MAX_EPISODE_STEPS,
+    episode_end_callback: EpisodeEndCallback | None = None,
+    with_state: bool = False,
+) -> tuple[list[float], list[int]]:
+    """Play episodes in the envs of a batch side by side: the one evaluation loop.
+
+    Joint and decentralized policies, one PettingZoo env (:func:`play_episodes`, a batch of one)
+    and a vec env's batch (a VMAS batch steps all its copies at once) are all evaluated here;
+    the real step is :class:`~seqmarl.sequential.real_step.RealStepper`'s, as in training.
+    Episode ``k`` is copy ``k % num_envs``'s of wave ``k // num_envs``, reset with ``seed + k``;
+    the others' random actions (teams) of an episode are drawn from
+    :func:`~seqmarl.sequential.teams.others_generator` of its reset seed.
+
+    :param batch: the envs (they are reset and stepped, not closed).
+    :param possible_agents: the policy's agents (live agents are taken in this order).
+    :param act: the policy's actions for the copies still playing (:data:`BatchActFn`).
+    :param options: the sequential options whose team reward aggregates a step's rewards.
+    :param n_episodes: number of episodes.
+    :param seed: base seed (``None``: unseeded).
+    :param max_episode_steps: the guard against an episode that never ends (``None``: none).
+    :param episode_end_callback: called with each episode's last info dict, in episode order
+        (e.g. :class:`WinRate`).
+    :param with_state: give ``act`` each env's ``state()`` in the results.
+    :return: per-episode team returns and lengths in real steps.
+    :raises EpisodeLimitError: when an episode runs past ``max_episode_steps``.
+    """
+    stepper = RealStepper(batch, options, possible_agents, with_state)
+    returns: list[float] = []
+    lengths: list[int] = []
+    while len(returns) < n_episodes:
+        first = len(returns)
+        copies = list(range(min(batch.num_envs, n_episodes - first)))
+        seeds = [None if seed is None else seed + first + i for i in copies]
+        reset, live = stepper.reset(copies, seeds)
+        results: list[Any] = list(reset)  # each copy's latest results: its reset's, then its steps'
+        totals = [0.0] * len(copies)
+        while any(live):
+            active = [i for i in copies if live[i]]
+            joints = act([results[i] for i in active], [live[i] for i in active])
+            for i, step in zip(active, stepper.step(active, [dict(j) for j in joints]), strict=True):
+                results[i], live[i] = step.result, step.live
+                totals[i] += step.team_reward
+                if max_episode_steps is not None and live[i] and stepper.episode_steps[i] >= max_episode_steps:
+                    raise EpisodeLimitError(
+                        f"An evaluation episode did not end after {stepper.episode_steps[i]} real steps: the env "
+                        "has no time limit. Give it one (e.g. max_steps= or max_cycles=, or a PettingZoo wrapper) "
+                        "or raise max_episode_steps (seqmarl enjoy --max-episode-steps)."
+                    )
+        returns += totals
+        lengths += [int(stepper.episode_steps[i]) for i in copies]
+        if episode_end_callback is not None:
+            for result in results:
+                episode_end_callback(result.infos)
+    return returns, lengths
+
+
 def play_episodes(
     par_env: Any,
     possible_agents: Sequence[str],
@@ -115,45 +184,20 @@ def play_episodes(
     max_episode_steps: int | None = MAX_EPISODE_STEPS,
     episode_end_callback: EpisodeEndCallback | None = None,
 ) -> tuple[list[float], list[int]]:
-    """Play episodes in a PettingZoo env; the one evaluation loop of joint and decentralized policies.
+    """Play episodes in one PettingZoo env: :func:`play_batch_episodes` over a batch of one.
 
     :param par_env: the PettingZoo parallel env.
-    :param possible_agents: the policy's agents (live agents are taken in this order).
     :param act: ``act(observations, infos, live_agents) -> actions`` for one real step.
-    :param options: the sequential options whose team reward aggregates a step's rewards.
-    :param n_episodes: number of episodes; episode ``i`` is reset with ``seed + i``.
-    :param seed: base seed (``None``: unseeded).
-    :param max_episode_steps: the guard against an episode that never ends (``None``: none).
-    :param episode_end_callback: called with each episode's last info dict (e.g. :class:`WinRate`).
     :return: per-episode team returns and lengths in real steps.
-    :raises EpisodeLimitError: when an episode runs past ``max_episode_steps``.
+
+    The other parameters are :func:`play_batch_episodes`'.
     """
-    returns: list[float] = []
-    lengths: list[int] = []
-    for episode in range(n_episodes):
-        episode_seed = None if seed is None else seed + episode
-        observations, infos = par_env.reset(seed=episode_seed)
-        rng = others_generator(episode_seed)  # the other team's random actions (options.learners)
-        live = live_agents(possible_agents, par_env.agents)
-        total, length = 0.0, 0
-        while live:
-            actions = act(observations, infos, live)
-            actions.update(other_actions(options, par_env.action_space, par_env.agents, observations, infos, rng))
-            observations, rewards, terminations, truncations, infos = par_env.step(actions)
-            length += 1
-            total += options.checked_team_reward(learner_rewards(options, rewards), length)
-            live = live_agents(possible_agents, par_env.agents, terminations, truncations)
-            if max_episode_steps is not None and live and length >= max_episode_steps:
-                raise EpisodeLimitError(
-                    f"An evaluation episode of {type(par_env).__name__} did not end after {length} real steps: the "
-                    "env has no time limit. Give it one (e.g. max_steps= or max_cycles=, or a PettingZoo wrapper) "
-                    "or raise max_episode_steps (seqmarl enjoy --max-episode-steps)."
-                )
-        returns.append(total)
-        lengths.append(length)
-        if episode_end_callback is not None:
-            episode_end_callback(infos)
-    return returns, lengths
+
+    def act_batch(results: Sequence[Any], lives: Sequence[list[str]]) -> list[dict[str, Any]]:
+        return [act(result.observations, result.infos, live) for result, live in zip(results, lives, strict=True)]
+
+    return play_batch_episodes(LocalEnvBatch.of(par_env), possible_agents, act_batch, options, n_episodes, seed,
+                               max_episode_steps, episode_end_callback)  # fmt: skip
 
 
 def evaluate_joint(
@@ -199,91 +243,34 @@ def evaluate_joint(
     else:
         policy = JointPolicy(model, env, options, **option_keywords)
     vec_env = getattr(env, "unwrapped", None)
-    if isinstance(env, VecEnv) and isinstance(vec_env, SequentialVecEnv):
-        returns, lengths = _batch_episodes(vec_env.batch, policy, n_eval_episodes, deterministic, seed,
-                                           max_episode_steps, episode_end_callback)  # fmt: skip
-        env.reset()  # the envs were played: back to the start of a fresh episode, as the vec env expects
+    played_vec_env = isinstance(env, VecEnv) and isinstance(vec_env, SequentialVecEnv)
+    par_env: Any = None
+    if isinstance(vec_env, SequentialVecEnv) and played_vec_env:
+        agents = vec_env.batch.spec.possible_agents
     else:
-        returns, lengths = _episodes(env, policy, n_eval_episodes, deterministic, seed, max_episode_steps,
-                                     episode_end_callback)  # fmt: skip
+        par_env = env.parallel_env if isinstance(env, SequentialEnv) else as_parallel_env(env)
+        agents = par_env.possible_agents
+    if tuple(learner_agents(agents, policy.options)) != policy.possible_agents:
+        raise ValueError(
+            f"The env's agents {list(agents)} differ from the policy's "
+            f"{list(policy.possible_agents)}: evaluate in the env the model was trained on."
+        )
+    # a vec env's copies play the episodes side by side; one env is a batch of one
+    batch: EnvBatch = vec_env.batch if isinstance(vec_env, SequentialVecEnv) and played_vec_env else LocalEnvBatch.of(
+        par_env
+    )  # fmt: skip
+
+    def act(results: Sequence[Any], lives: Sequence[list[str]]) -> list[dict[str, Any]]:
+        states = [r.state for r in results] if policy.encoder.includes_state else None
+        return policy.predict_batch([r.observations for r in results], deterministic, [r.infos for r in results],
+                                    states, lives)  # fmt: skip
+
+    returns, lengths = play_batch_episodes(
+        batch, policy.possible_agents, act, policy.options, n_eval_episodes, seed, max_episode_steps,
+        episode_end_callback, policy.encoder.includes_state,
+    )  # fmt: skip
+    if played_vec_env:
+        env.reset()  # the envs were played: back to the start of a fresh episode, as the vec env expects
     if return_episode_rewards:
         return returns, lengths
     return float(np.mean(returns)), float(np.std(returns))
-
-
-def _episodes(
-    env: Any,
-    policy: JointPolicy,
-    n: int,
-    deterministic: bool,
-    seed: int | None,
-    max_episode_steps: int | None,
-    episode_end_callback: EpisodeEndCallback | None,
-) -> tuple[list[float], list[int]]:
-    par_env = env.parallel_env if isinstance(env, SequentialEnv) else as_parallel_env(env)
-    if tuple(learner_agents(par_env.possible_agents, policy.options)) != policy.possible_agents:
-        raise ValueError(
-            f"The env's agents {list(par_env.possible_agents)} differ from the policy's "
-            f"{list(policy.possible_agents)}: evaluate in the env the model was trained on."
-        )
-
-    def act(observations: Mapping[str, Any], infos: Mapping[str, Any], live: list[str]) -> dict[str, Any]:
-        state = par_env.state() if policy.encoder.includes_state else None
-        return policy.predict(observations, deterministic, infos=infos, state=state, agents=live)
-
-    return play_episodes(par_env, policy.possible_agents, act, policy.options, n, seed, max_episode_steps,
-                         episode_end_callback)  # fmt: skip
-
-
-def _batch_episodes(
-    batch: EnvBatch,
-    policy: JointPolicy,
-    n: int,
-    deterministic: bool,
-    seed: int | None,
-    max_episode_steps: int | None,
-    episode_end_callback: EpisodeEndCallback | None = None,
-) -> tuple[list[float], list[int]]:
-    """The episodes of :func:`play_episodes`, played by the envs of a batch side by side.
-
-    Every copy resets and steps together (a VMAS batch steps all at once); episode ``k`` is the
-    ``k % num_envs``-th copy's of wave ``k // num_envs``, reset with ``seed + k``.
-    """
-    agents, options, with_state = policy.possible_agents, policy.options, policy.encoder.includes_state
-    if tuple(learner_agents(batch.spec.possible_agents, options)) != agents:
-        raise ValueError(f"The vec env's agents {batch.spec.possible_agents} differ from the policy's {list(agents)}.")
-    copies = list(range(batch.num_envs))
-    spaces = batch.spec.action_spaces
-    returns: list[float] = []
-    lengths: list[int] = []
-    while len(returns) < n:
-        first = len(returns)
-        seeds = [None if seed is None else seed + first + i for i in copies]
-        results: list[Any] = batch.reset(copies, seeds, [None] * len(copies), with_state)
-        rngs = [others_generator(s) for s in seeds]  # the other team's random actions, episode by episode
-        live = [live_agents(agents, r.agents) for r in results]
-        totals, steps = [0.0] * len(copies), [0] * len(copies)
-        while any(live):
-            active = [i for i in copies if live[i]]
-            joints = policy.predict_batch(
-                [results[i].observations for i in active], deterministic, [results[i].infos for i in active],
-                [results[i].state for i in active] if with_state else None, [live[i] for i in active],
-            )  # fmt: skip
-            for i, joint in zip(active, joints, strict=True):
-                joint.update(other_actions(options, spaces.__getitem__, results[i].agents, results[i].observations,
-                                           results[i].infos, rngs[i]))  # fmt: skip
-            for i, result in zip(active, batch.step(active, joints, with_state), strict=True):
-                results[i] = result
-                steps[i] += 1
-                totals[i] += options.checked_team_reward(learner_rewards(options, result.rewards), steps[i])
-                live[i] = live_agents(agents, result.agents, result.terminations, result.truncations)
-                if max_episode_steps is not None and live[i] and steps[i] >= max_episode_steps:
-                    raise EpisodeLimitError(
-                        f"An evaluation episode did not end after {steps[i]} real steps: the env has no time limit."
-                    )
-        returns += totals[: n - first]
-        lengths += steps[: n - first]
-        if episode_end_callback is not None:
-            for result in results[: n - first]:
-                episode_end_callback(result.infos)
-    return returns, lengths

@@ -45,20 +45,19 @@ def layout_of(env: Any) -> ObservationLayout:
     )
 
 
-def _layout_argument(cls: type, layout: Any, encoder: Any) -> ObservationLayout:
-    """The layout an extractor is given (``layout=``, or an ``encoder=`` as older configs pass)."""
-    source = layout if layout is not None else encoder
-    if source is None:
+def _layout_argument(cls: type, layout: Any) -> ObservationLayout:
+    """The layout an extractor is given (``layout=``: an ``ObservationLayout`` or its ``to_dict()``)."""
+    if layout is None:
         raise TypeError(
             f"{cls.__name__} needs the env's encoder (its observation layout): use "
             f"policy_kwargs={cls.__name__}.policy_kwargs(env), or pass "
             "features_extractor_kwargs=dict(layout=env.encoder.observation_layout)."
         )
-    if not isinstance(source, ObservationLayout | SequentialEncoder | Mapping):
+    if not isinstance(layout, ObservationLayout | Mapping):
         raise TypeError(
-            f"layout must be the env's ObservationLayout (env.encoder.observation_layout), got {type(source).__name__}."
+            f"layout must be the env's ObservationLayout (env.encoder.observation_layout), got {type(layout).__name__}."
         )
-    return layout_of(source)
+    return layout_of(layout)
 
 
 def _check_space(observation_space: spaces.Space, layout: ObservationLayout) -> None:
@@ -108,7 +107,6 @@ class AgentAttentionExtractor(BaseFeaturesExtractor):
     :param observation_space: the sequential env's observation space (flat or dict mode).
     :param layout: the env's observation layout (``env.encoder.observation_layout``, or its
         ``to_dict()``), the single source of where the parts are.
-    :param encoder: the env's encoder, instead of ``layout`` (only its layout is kept).
     :param n_heads: attention heads (paper, Table 8: 3).
     :param latent_dim: size of each head's query/key/value (paper: 4).
     :param features_dim: output size, own features plus ``n_heads * latent_dim`` attention features.
@@ -129,10 +127,9 @@ class AgentAttentionExtractor(BaseFeaturesExtractor):
         features_dim: int = 128,
         own_hidden: tuple[int, ...] | list[int] = (64,),
         id_dim: int = 8,
-        encoder: SequentialEncoder | None = None,
         cnn_features: int = 256,
     ) -> None:
-        layout = _layout_argument(type(self), layout, encoder)
+        layout = _layout_argument(type(self), layout)
         if not layout.share_actions:
             raise ValueError(
                 "This SequentialEnv hides the previous agents' actions (share_actions=False): there is "
@@ -255,16 +252,14 @@ class ActionConditionedExtractor(BaseFeaturesExtractor):
 
     :param observation_space: the sequential env's observation space (flat or dict mode).
     :param layout: the env's observation layout (``env.encoder.observation_layout`` or its ``to_dict()``).
-    :param encoder: the env's encoder, instead of ``layout`` (only its layout is kept).
     """
 
     def __init__(
         self,
         observation_space: spaces.Space,
         layout: ObservationLayout | Mapping[str, Any] | None = None,
-        encoder: SequentialEncoder | None = None,
     ) -> None:
-        layout = _layout_argument(type(self), layout, encoder)
+        layout = _layout_argument(type(self), layout)
         _check_space(observation_space, layout)
         if layout.image_shape is not None:
             raise ValueError(

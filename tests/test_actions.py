@@ -6,7 +6,7 @@ from gymnasium import spaces
 
 from seqmarl import SequentialEnv
 from seqmarl.sequential.actions import ActionRules
-from tests.toy_envs import TOYS, random_actions
+from tests.helpers import TOYS, random_actions
 
 AGENTS = ["a", "b", "c"]
 

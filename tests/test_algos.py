@@ -11,7 +11,7 @@ from stable_baselines3 import A2C, DQN, PPO
 from seqmarl import JointPolicy, SequentialEnv, distill, make_sequential_vec_env, transformed_gamma
 from seqmarl.algos import RegularizedAttentionPolicy, RegularizedPPO
 from seqmarl.envs import make
-from tests.toy_envs import ToyEnv
+from tests.helpers import ToyEnv
 
 SB3_SMALL = {
     PPO: dict(n_steps=32, batch_size=32, n_epochs=2),
@@ -96,9 +96,7 @@ def test_t_dqn_solves_table1(seed):
 @pytest.mark.slow
 def test_shared_policy_baseline_is_reported(capsys):
     """The independent-learners baseline is reported, not asserted: it may or may not find 10."""
-    env = make_sequential_vec_env(
-        lambda: make("matrix-table1"), n_envs=8, seed=0, wrapper_kwargs={"share_actions": False}
-    )
+    env = make_sequential_vec_env(lambda: make("matrix-table1"), n_envs=8, seed=0, options={"share_actions": False})
     model = PPO("MlpPolicy", env, n_steps=32, batch_size=64, learning_rate=1e-3, seed=0, device="cpu")
     model.learn(2 * 2500)
     game = make("matrix-table1")

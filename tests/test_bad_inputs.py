@@ -30,7 +30,7 @@ from seqmarl import (
 )
 from seqmarl.envs import make
 from seqmarl.zoo.hyperparams import load_config
-from tests.toy_envs import ToyEnv
+from tests.helpers import ToyEnv
 
 
 # ---------------------------------------------------------------------- envs that break the contract

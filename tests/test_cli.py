@@ -232,8 +232,8 @@ def test_eval_stochastic_reaches_the_evaluation_and_the_search(tmp_path, monkeyp
     class Told(Exception):
         pass
 
-    def capture(*args, **kwargs):
-        seen.update(kwargs["eval_callback_kwargs"])
+    def capture(experiment, run=None, flags=None, **kwargs):
+        seen.update({"deterministic": flags.eval_deterministic, **(kwargs.get("eval_callback_kwargs") or {})})
         raise Told  # nothing to train: only what the evaluation was told
 
     monkeypatch.setattr("seqmarl.cli.commands.run_training", capture)

@@ -9,7 +9,7 @@ from stable_baselines3 import DQN, PPO
 
 from seqmarl import DecentralizedPolicy, JointPolicy, SequentialEnv, distill, evaluate_decentralized, evaluate_joint
 from seqmarl.envs import make
-from tests.toy_envs import ToyEnv
+from tests.helpers import ToyEnv
 
 FAST = dict(progress_bar=False, n_envs=4)
 

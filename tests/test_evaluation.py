@@ -7,7 +7,7 @@ from stable_baselines3 import PPO
 from seqmarl import JointPolicy, SequentialEnv, SequentialOptions, evaluate_joint, make_sequential_vec_env
 from seqmarl.envs import make
 from seqmarl.evaluation import ExactlyScorable, exact_score
-from tests.toy_envs import ToyEnv
+from tests.helpers import ToyEnv
 
 
 class FirstActionScore(ToyEnv):

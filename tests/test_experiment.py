@@ -3,7 +3,7 @@
 import pytest
 
 from seqmarl.envs import MatrixGame
-from seqmarl.zoo.experiment import UsageError, make_env, resolve_config, run_training
+from seqmarl.zoo.experiment import Experiment, TrainingFlags, UsageError, make_env, run_training
 from seqmarl.zoo.run_folder import RunFolder, safe_env_name
 
 
@@ -20,35 +20,36 @@ def test_env_ids_and_import_paths():
 
 
 def test_config_falls_back_to_default_and_reads_a_single_file(tmp_path):
-    config, _ = resolve_config("dqn", "matrix-climbing")  # dqn.yml has no climbing entry
-    assert config.env_id == "default"
+    experiment = Experiment.resolve("dqn", "matrix-climbing")  # dqn.yml has no climbing entry
+    assert experiment.entry_key == "default" and experiment.env_id == "matrix-climbing"
     file = tmp_path / "best.yml"
     file.write_text("matrix-climbing:\n  n_timesteps: 64\n  n_envs: 3\n  env_kwargs: {episode_length: 2}\n")
-    config, env_kwargs = resolve_config("ppo", "matrix-climbing", config_dir=file)
-    assert (config.n_timesteps, config.n_envs) == (64, 3)
-    assert env_kwargs == {"episode_length": 2}
-    _, env_kwargs = resolve_config("ppo", "matrix-climbing", config_dir=file, env_kwargs={"episode_length": 3})
-    assert env_kwargs == {"episode_length": 3}  # --env-kwargs win over the file's
+    experiment = Experiment.resolve("ppo", "matrix-climbing", config_dir=file)
+    assert (experiment.config.n_timesteps, experiment.config.n_envs) == (64, 3)
+    assert experiment.env_kwargs == {"episode_length": 2}
+    experiment = Experiment.resolve("ppo", "matrix-climbing", config_dir=file, env_kwargs={"episode_length": 3})
+    assert experiment.env_kwargs == {"episode_length": 3}  # --env-kwargs win over the file's
     with pytest.raises(UsageError, match="does not accept"):
-        resolve_config("ppo", "matrix-climbing", overrides={"n_step": 8})
+        Experiment.resolve("ppo", "matrix-climbing", overrides={"n_step": 8})
     with pytest.raises(UsageError, match="Cannot build env"):
-        resolve_config("ppo", "matrix-climbing", env_kwargs={"no_such_kwarg": 1})
+        Experiment.resolve("ppo", "matrix-climbing", env_kwargs={"no_such_kwarg": 1})
 
 
 def test_the_discount_uses_the_agents_of_the_env_as_built():
-    config, _ = resolve_config("ppo", "mpe2/simple_spread_v3", env_kwargs={"N": 4})
+    config = Experiment.resolve("ppo", "mpe2/simple_spread_v3", env_kwargs={"N": 4}).config
     assert config.model_kwargs["gamma"] == pytest.approx(0.99 ** (1 / 4))
 
 
 def test_the_discount_of_a_team_uses_the_learners_that_take_turns(tmp_path):
     # 3 agents, 2 learners: a real step is two sub-steps, so gamma ** 2 is the discount per real step
     entry = "{marl_gamma: 0.81, marl_gae_lambda: 0.64, learners: [a0, a2]}"
-    (tmp_path / "ppo.yml").write_text(f"tests.toy_envs:ToyEnv: {entry}\n")
-    config, _ = resolve_config("ppo", "tests.toy_envs:ToyEnv", config_dir=tmp_path / "ppo.yml")
+    (tmp_path / "ppo.yml").write_text(f"tests.helpers:ToyEnv: {entry}\n")
+    config = Experiment.resolve("ppo", "tests.helpers:ToyEnv", config_dir=tmp_path / "ppo.yml").config
     assert config.model_kwargs["gamma"] ** 2 == pytest.approx(0.81)
     assert config.model_kwargs["gae_lambda"] ** 2 == pytest.approx(0.64)
     with pytest.raises(UsageError, match=r"learners \['b7'\] are not agents of the env"):
-        resolve_config("ppo", "tests.toy_envs:ToyEnv", overrides={"learners": ["b7"]}, config_dir=tmp_path / "ppo.yml")
+        Experiment.resolve("ppo", "tests.helpers:ToyEnv", overrides={"learners": ["b7"]},
+                           config_dir=tmp_path / "ppo.yml")  # fmt: skip
 
 
 def test_run_folders_are_numbered_and_found(tmp_path):
@@ -68,15 +69,9 @@ def test_both_vec_env_paths_train_the_same_model(tmp_path):
     """SequentialVecEnv and DummyVecEnv(SequentialEnv) give the same run: one encoder, same trajectories."""
     runs = [
         run_training(
-            "ppo",
-            "matrix-climbing",
+            Experiment.resolve("ppo", "matrix-climbing", overrides={"n_envs": 4}),
             None,
-            seed=3,
-            n_timesteps=256,
-            eval_freq=64,
-            eval_episodes=2,
-            vec_env=vec_env,
-            overrides={"n_envs": 4},
+            TrainingFlags(seed=3, n_timesteps=256, eval_freq=64, eval_episodes=2, vec_env=vec_env),
         )
         for vec_env in ("sequential", "dummy")
     ]
@@ -89,4 +84,5 @@ def test_both_vec_env_paths_train_the_same_model(tmp_path):
 
 def test_workers_flag_only_with_the_sequential_vec_env():
     with pytest.raises(UsageError, match="--n-workers"):
-        run_training("ppo", "matrix-climbing", None, n_timesteps=64, vec_env="dummy", n_workers=2)
+        run_training(Experiment.resolve("ppo", "matrix-climbing"), None,
+                     TrainingFlags(n_timesteps=64, vec_env="dummy", n_workers=2))  # fmt: skip

@@ -84,7 +84,7 @@ def test_natively_batched_families_train_on_their_batch():
     pytest.importorskip("vmas")
     from seqmarl.adapters.vmas import VmasEnvBatch
     from seqmarl.envs.families import make_family_batch
-    from seqmarl.zoo.experiment import run_training
+    from seqmarl.zoo.experiment import Experiment, TrainingFlags, run_training
 
     batch = make_family_batch("vmas/balance", 3, seed=0, n_agents=2)
     assert (
@@ -93,8 +93,8 @@ def test_natively_batched_families_train_on_their_batch():
     assert make_family_batch("mpe2/simple_spread_v3", 3) is None  # one env object per copy
     with pytest.raises(ValueError, match="Did you mean 'vmas/balance'"):
         make_family_batch("vmas/balanse", 3)
-    result = run_training("ppo", "vmas/balance", None, n_timesteps=256, eval_freq=0, eval_episodes=1,
-                          overrides={"n_envs": 4, "n_steps": 64})  # fmt: skip
+    result = run_training(Experiment.resolve("ppo", "vmas/balance", overrides={"n_envs": 4, "n_steps": 64}), None,
+                          TrainingFlags(n_timesteps=256, eval_freq=0, eval_episodes=1))  # fmt: skip
     train_env = result.model.get_env()
     assert isinstance(train_env.venv.batch, VmasEnvBatch) and train_env.num_envs == 4
     assert result.summary["real_steps"] > 0

@@ -16,7 +16,7 @@ from seqmarl.zoo.heatmaps import (  # noqa: E402
     plot_matrix_game_policy,
     plot_matrix_policy,
 )
-from tests.test_plots import is_png  # noqa: E402
+from tests.helpers import is_png  # noqa: E402
 
 
 def tiny_ppo(env_id: str) -> PPO:

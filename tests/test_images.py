@@ -8,7 +8,7 @@ from stable_baselines3 import PPO
 
 from seqmarl import AgentAttentionExtractor, JointPolicy, SequentialEnv
 from seqmarl.torch_layers import ActionConditionedExtractor
-from tests.toy_envs import ToyEnv
+from tests.helpers import ToyEnv
 
 IMAGE = spaces.Box(0, 255, (40, 36, 3), dtype=np.uint8)  # height, width, channels: how envs give images
 

@@ -12,7 +12,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from seqmarl import SequentialEnv, make_sequential_vec_env
 from seqmarl.algos.individual_credit import IndividualCreditCallback, IndividualCreditRolloutBuffer
-from tests.toy_envs import TOYS, ToyEnv
+from tests.helpers import TOYS, ToyEnv
 
 GAMMA, LAMBDA = 0.9, 0.8
 

@@ -72,7 +72,7 @@ def enjoy_works_or_refuses_in_one_line(cwd: Path, env_id: str) -> None:
 def test_a_signal_during_training(tmp_path, signals):
     (tmp_path / "ppo.yml").write_text(
         yaml.safe_dump({"matrix-climbing": {"n_envs": 4, "n_steps": 32, "batch_size": 64, "callbacks": [
-            {"tests.interrupting.SignalAtStep": {"timestep": 512, "signals": signals}}]}})
+            {"tests.helpers.SignalAtStep": {"timestep": 512, "signals": signals}}]}})
     )  # fmt: skip
     result = run_cli(tmp_path, "train", "--env", "matrix-climbing", "-conf", "ppo.yml", "-n", "100000",
                      "--eval-freq", "100", "--save-freq", "256")  # fmt: skip
@@ -89,7 +89,7 @@ def test_a_signal_during_training(tmp_path, signals):
 
 @pytest.mark.parametrize("signals", [1, 2])
 def test_a_signal_during_an_evaluation(tmp_path, signals):
-    result = run_cli(tmp_path, "train", "--env", "tests.interrupting:InterruptingToy", "--env-kwargs",
+    result = run_cli(tmp_path, "train", "--env", "tests.helpers:InterruptingToy", "--env-kwargs",
                      "trigger:101", f"signals:{signals}", "--seed", "100", "-n", "100000", "--eval-freq", "200",
                      "--eval-episodes", "3")  # fmt: skip
     assert result.returncode == 130, result.stderr
@@ -97,7 +97,7 @@ def test_a_signal_during_an_evaluation(tmp_path, signals):
     check_run_folder(run)
     with np.load(run / "evaluations.npz") as saved:
         assert len(saved["timesteps"]) >= 1  # the evaluations before the interrupted one
-    enjoy_works_or_refuses_in_one_line(tmp_path, "tests.interrupting:InterruptingToy")
+    enjoy_works_or_refuses_in_one_line(tmp_path, "tests.helpers:InterruptingToy")
 
 
 @pytest.mark.parametrize("signals", [1, 2])
@@ -105,7 +105,7 @@ def test_a_signal_during_the_final_save(tmp_path, monkeypatch, sigint_handler, s
     """In this process: the model's own save sends the signals, i.e. they arrive mid-write."""
     from stable_baselines3 import PPO
 
-    from tests.interrupting import send
+    from tests.helpers import send
 
     original = PPO.save
 
@@ -132,7 +132,7 @@ def test_a_signal_during_the_final_save(tmp_path, monkeypatch, sigint_handler, s
 def test_sigterm_stops_like_ctrl_c(tmp_path):
     (tmp_path / "ppo.yml").write_text(
         yaml.safe_dump({"matrix-climbing": {"n_envs": 4, "n_steps": 32, "batch_size": 64, "callbacks": [
-            {"tests.interrupting.SignalAtStep": {"timestep": 256, "signum": int(signal.SIGTERM)}}]}})
+            {"tests.helpers.SignalAtStep": {"timestep": 256, "signum": int(signal.SIGTERM)}}]}})
     )  # fmt: skip
     result = run_cli(tmp_path, "train", "--env", "matrix-climbing", "-conf", "ppo.yml", "-n", "100000")
     assert result.returncode == 130 and "SIGTERM" in result.stderr
@@ -143,7 +143,7 @@ def test_a_process_started_with_sigint_ignored_keeps_ignoring_it(tmp_path):
     """A `nohup ... &` job, or a background job of a script: SIGINT neither stops nor kills training."""
     (tmp_path / "ppo.yml").write_text(
         yaml.safe_dump({"matrix-climbing": {"n_envs": 4, "n_steps": 32, "batch_size": 64, "callbacks": [
-            {"tests.interrupting.SignalAtStep": {"timestep": 256, "signals": 2}}]}})
+            {"tests.helpers.SignalAtStep": {"timestep": 256, "signals": 2}}]}})
     )  # fmt: skip
     result = run_cli(tmp_path, "train", "--env", "matrix-climbing", "-conf", "ppo.yml", "-n", "1024",
                      sigint=signal.SIG_IGN)  # fmt: skip
@@ -160,7 +160,7 @@ def own_handler(signum, frame):  # a handler of the program that trains: it must
     "found", [signal.SIG_IGN, signal.default_int_handler, own_handler], ids=["ignored", "default", "own-handler"]
 )
 def test_the_handlers_found_are_kept_or_restored(sigint_handler, found):
-    from tests.interrupting import send
+    from tests.helpers import send
 
     sigint_handler(found)
     sigterm = signal.signal(signal.SIGTERM, own_handler)

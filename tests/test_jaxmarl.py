@@ -181,7 +181,7 @@ def test_a_deep_copy_is_independent_and_compiles_nothing():
     start = time.perf_counter()
     twin = copy.deepcopy(original)
     assert time.perf_counter() - start < 1.0  # no new compilation
-    assert twin._batch._step_fn is original._batch._step_fn
+    assert twin.batch._step_fn is original.batch._step_fn
     first, _ = twin.reset(seed=5)
     again, infos = original.reset(seed=5)
     for agent in original.possible_agents:
@@ -205,7 +205,7 @@ def test_copies_of_one_id_share_the_env_and_its_compiled_functions():
     second = SmaxParallelEnv("3m", seed=1)
     second.reset(seed=0)
     assert time.perf_counter() - start < 1.0
-    assert second.jax_env is first.jax_env and second._batch._step_fn is first._batch._step_fn
+    assert second.jax_env is first.jax_env and second.batch._step_fn is first.batch._step_fn
     assert SmaxParallelEnv("3m", max_steps=50).jax_env is not first.jax_env  # other arguments, another env
     # sharing changes no result: the same seed gives the same episode start in both
     np.testing.assert_array_equal(first.reset(seed=7)[0]["ally_0"], second.reset(seed=7)[0]["ally_0"])

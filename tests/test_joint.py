@@ -5,7 +5,7 @@ from sb3_contrib import MaskablePPO
 from stable_baselines3 import DQN, PPO
 
 from seqmarl import JointPolicy, SequentialEnv, evaluate_joint
-from tests.toy_envs import TOYS, ToyEnv, max_reward, reverse_order
+from tests.helpers import TOYS, ToyEnv, max_reward, reverse_order
 
 
 def hetero_toy(**kwargs):

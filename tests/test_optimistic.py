@@ -102,7 +102,7 @@ def test_the_expectile_critic_works_with_masks_dict_observations_and_box_actions
     from stable_baselines3 import A2C, PPO
 
     from seqmarl import SequentialEnv
-    from tests.toy_envs import TOYS
+    from tests.helpers import TOYS
 
     cls = {"ppo_mask": MaskablePPO, "ppo": PPO, "a2c": A2C}[algo]
     env = SequentialEnv(TOYS["box" if actions == "box" else "masks_in_infos"](), observation_mode=mode)

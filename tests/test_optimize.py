@@ -9,9 +9,9 @@ from optuna.storages import JournalStorage, RDBStorage
 from optuna.trial import TrialState
 
 from seqmarl.algos.individual_credit import IndividualCreditRolloutBuffer
-from seqmarl.zoo.experiment import UsageError, resolve_config
+from seqmarl.zoo.experiment import Experiment, UsageError
 from seqmarl.zoo.optimize import SearchSettings, TrialEvalCallback, optimize, resolve_storage
-from tests.toy_envs import RecordBufferCallback
+from tests.helpers import RecordBufferCallback
 
 
 def settings(tmp_path, **kwargs):
@@ -62,13 +62,13 @@ def test_trials_sample_over_entries_written_per_real_step(tmp_path):
     study = optimize(settings(tmp_path, config_dir=conf))
     assert [t.state for t in study.trials] == [TrialState.COMPLETE] * 2
     best_file = settings(tmp_path).study_dir / "best_hyperparams.yml"
-    config, _ = resolve_config("ppo", "matrix-climbing", config_dir=best_file)
+    config = Experiment.resolve("ppo", "matrix-climbing", config_dir=best_file).config
     assert config.model_kwargs["gae_lambda"] == study.best_trial.params["gae_lambda"]
     assert config.model_kwargs["gamma"] == pytest.approx(0.99**0.5)
 
 
 def test_diverging_trials_are_pruned_not_crashes(tmp_path):
-    poison = {"callbacks": [{"tests.toy_envs.PoisonWeightsCallback": {"after": 64}}]}
+    poison = {"callbacks": [{"tests.helpers.PoisonWeightsCallback": {"after": 64}}]}
     study = optimize(settings(tmp_path, overrides=poison, n_trials=1))
     (trial,) = study.trials
     assert trial.state == TrialState.PRUNED
@@ -100,7 +100,7 @@ def test_a_search_keeps_the_entrys_buffer_and_its_callbacks(tmp_path):
     conf.write_text("matrix-climbing: {n_envs: 2, marl_gamma: 0.99, rollout_buffer_class: "
                     "seqmarl.algos.individual_credit.IndividualCreditRolloutBuffer}\n")  # fmt: skip
     RecordBufferCallback.seen.clear()
-    record = {"callbacks": [{"tests.toy_envs.RecordBufferCallback": {}}]}
+    record = {"callbacks": [{"tests.helpers.RecordBufferCallback": {}}]}
     study = optimize(settings(tmp_path, config_dir=conf, overrides=record))
     assert [t.state for t in study.trials] == [TrialState.COMPLETE] * 2
     assert len(RecordBufferCallback.seen) == 2  # the maskable variant: matrix games have Discrete actions

@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from seqmarl import SequentialEnv, SequentialOptions
-from tests.toy_envs import ToyEnv, first_actions, max_reward, reverse_order
+from tests.helpers import ToyEnv, first_actions, max_reward, reverse_order
 
 
 def test_defaults_and_keys():
@@ -44,8 +44,8 @@ def test_round_trip_through_yaml_and_json(options):
 
 def test_callables_are_stored_by_import_path():
     data = SequentialOptions(order=reverse_order, team_reward=max_reward).to_dict()
-    assert data["order"] == "tests.toy_envs:reverse_order"
-    assert data["team_reward"] == "tests.toy_envs:max_reward"
+    assert data["order"] == "tests.helpers:reverse_order"
+    assert data["team_reward"] == "tests.helpers:max_reward"
     restored = SequentialOptions.from_dict(data)
     assert restored.order is reverse_order and restored.team_reward is max_reward
 

@@ -12,8 +12,7 @@ import pytest
 matplotlib = pytest.importorskip("matplotlib")
 
 from seqmarl.zoo.plots import RunLog, find_runs, learning_curves, plot_learning_curves  # noqa: E402
-
-PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+from tests.helpers import is_png  # noqa: E402
 
 
 def write_run(
@@ -44,10 +43,6 @@ def write_run(
     if summary:
         (run_dir / "summary.json").write_text(json.dumps({"algo": algo, "env": env_id, "seed": n}))
     return run_dir
-
-
-def is_png(path: Path) -> bool:
-    return path.is_file() and path.stat().st_size > 1000 and path.read_bytes()[:8] == PNG_MAGIC
 
 
 @pytest.fixture

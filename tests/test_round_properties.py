@@ -17,8 +17,7 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from seqmarl import SequentialEnv, make_sequential_vec_env
-from tests.test_vec_env import assert_same, without_time
-from tests.toy_envs import random_actions
+from tests.helpers import assert_same, random_actions, without_time
 
 SETTINGS = settings(max_examples=300, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

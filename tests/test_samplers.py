@@ -4,8 +4,7 @@ import optuna
 import pytest
 import yaml
 
-from seqmarl.envs import make
-from seqmarl.zoo.experiment import build_model, build_vec_env, resolve_config
+from seqmarl.zoo.experiment import Experiment
 from seqmarl.zoo.hyperparams import ALGOS
 from seqmarl.zoo.samplers import HYPERPARAMS_SAMPLER
 
@@ -22,12 +21,12 @@ def test_sampled_settings_build_a_model(algo):
         sampled = HYPERPARAMS_SAMPLER[algo](trial, 3, 8, {"n_agents": 2, "n_timesteps": 2000})
         # YAML entry overrides: plain data that round-trips through a -conf file
         assert yaml.safe_load(yaml.safe_dump(sampled)) == sampled
-        config, env_kwargs = resolve_config(algo, "matrix-climbing", overrides=sampled)
-        vec_env = build_vec_env(lambda kw=env_kwargs: make("matrix-climbing", **kw), config, seed=0)
-        model = build_model(config, vec_env, seed=0, device="cpu", verbose=0)
+        experiment = Experiment.resolve(algo, "matrix-climbing", overrides=sampled)
+        vec_env = experiment.make_vec_env(seed=0)
+        model = experiment.make_model(vec_env, seed=0)
         assert model.__class__ is ALGOS[algo]
         if "order" in sampled:
-            assert vec_env.get_attr("order")[0] == sampled["order"]
+            assert vec_env.get_attr("options")[0].order == sampled["order"]
         study.tell(trial, 0.0)
 
 
@@ -37,7 +36,7 @@ def test_the_sampled_critic_is_the_one_trained_even_over_an_entry_with_an_expect
     sampler = optuna.samplers.PartialFixedSampler({"critic_tau": tau}, optuna.samplers.RandomSampler(seed=0))
     trial = optuna.create_study(sampler=sampler).ask()
     sampled = HYPERPARAMS_SAMPLER["ppo"](trial, 3, 8, {"n_agents": 2, "n_timesteps": 2000})
-    config, env_kwargs = resolve_config("ppo", "matrix-climbing", overrides=sampled)
-    vec_env = build_vec_env(lambda kw=env_kwargs: make("matrix-climbing", **kw), config, seed=0)
-    model = build_model(config, vec_env, seed=0, device="cpu", verbose=0)
+    experiment = Experiment.resolve("ppo", "matrix-climbing", overrides=sampled)
+    vec_env = experiment.make_vec_env(seed=0)
+    model = experiment.make_model(vec_env, seed=0)
     assert model.rollout_buffer.tau == tau

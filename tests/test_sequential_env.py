@@ -9,7 +9,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from seqmarl import EpisodeOverError, SequentialEnv, transformed_gamma
-from tests.toy_envs import ToyEnv
+from tests.helpers import ToyEnv
 
 
 def run_checkers(env: gym.Env) -> list[str]:
@@ -65,40 +65,6 @@ BOUNDED_TOYS = {
 def test_env_checkers_pass_without_warnings(name, mode):
     env = SequentialEnv(BOUNDED_TOYS[name](), observation_mode=mode, include_state=name == "state")
     assert run_checkers(env) == []
-
-
-def test_round_has_one_sub_step_per_agent_and_steps_the_env_once():
-    par_env = ToyEnv(n_agents=3, episode_length=2)
-    env = SequentialEnv(par_env)
-    _, info = env.reset(seed=0)
-    assert info["acting_agent"] == "a0"
-    acting = []
-    for action in [0, 1, 2]:
-        assert par_env.received == []
-        acting.append(env.acting_agent)
-        _, reward, terminated, truncated, info = env.step(action)
-    assert acting == ["a0", "a1", "a2"]
-    # only the last sub-step stepped the PettingZoo env, with the joint action in full
-    assert par_env.received == [{"a0": 0, "a1": 1, "a2": 2}]
-    assert info["round_end"] and info["joint_action"] == {"a0": 0, "a1": 1, "a2": 2}
-    assert reward == 1.0 and not terminated and not truncated
-    assert env.real_steps == 1
-
-
-def test_intermediate_rewards_are_zero_and_last_is_team_mean():
-    reward_fn = lambda t, actions: {"a0": 1.0, "a1": 2.0, "a2": 6.0}  # noqa: E731
-    env = SequentialEnv(ToyEnv(reward_fn=reward_fn))
-    env.reset(seed=0)
-    rewards = [env.step(0)[1] for _ in range(3)]
-    assert rewards == [0.0, 0.0, 3.0]
-
-
-@pytest.mark.parametrize("team_reward, expected", [("sum", 9.0), (lambda r: max(r.values()), 6.0)])
-def test_team_reward_options(team_reward, expected):
-    reward_fn = lambda t, actions: {"a0": 1.0, "a1": 2.0, "a2": 6.0}  # noqa: E731
-    env = SequentialEnv(ToyEnv(reward_fn=reward_fn), team_reward=team_reward)
-    env.reset(seed=0)
-    assert [env.step(0)[1] for _ in range(3)][-1] == expected
 
 
 def test_observation_shows_previous_actions_of_this_round_only():
@@ -170,35 +136,6 @@ def test_callable_order_and_its_validation():
         SequentialEnv(ToyEnv(), order="alphabetical")
 
 
-def test_departed_agents_are_skipped():
-    par_env = ToyEnv(n_agents=3, departures={"a1": 1}, episode_length=3)
-    env = SequentialEnv(par_env)
-    env.reset(seed=0)
-    for _ in range(3):
-        env.step(0)
-    # a1 left after the first real step: rounds now have two sub-steps and never ask a1
-    seen = []
-    for _ in range(2):
-        seen.append(env.acting_agent)
-        obs, *_ = env.step(1)
-    assert seen == ["a0", "a2"]
-    assert par_env.received[1] == {"a0": 1, "a2": 1}
-    assert env.encoder.split(obs)["slots"][1, 0] == 0  # the departed agent's slot stays empty
-
-
-@pytest.mark.parametrize("truncate", [False, True])
-def test_episode_end_terminated_or_truncated(truncate):
-    env = SequentialEnv(ToyEnv(n_agents=2, episode_length=2, truncate=truncate))
-    env.reset(seed=0)
-    flags = [env.step(0)[2:4] for _ in range(4)]
-    assert flags[:3] == [(False, False)] * 3
-    assert flags[3] == (not truncate, truncate)
-    with pytest.raises(EpisodeOverError, match=r"call env\.reset"):
-        env.step(0)
-    with pytest.raises(ValueError):  # also a ValueError, as the wrapper's other input errors
-        env.step(0)
-
-
 def test_step_before_reset_is_an_error():
     with pytest.raises(EpisodeOverError):
         SequentialEnv(ToyEnv()).step(0)
@@ -249,18 +186,6 @@ def test_reset_passes_seed_and_options_through():
     assert par_env.reset_calls[-1] == (7, {"difficulty": 3})
     again, _ = env.reset(seed=7)
     np.testing.assert_array_equal(first, again)
-
-
-def test_infos_carry_acting_agent_and_pettingzoo_infos():
-    env = SequentialEnv(ToyEnv(n_agents=2, reward_fn=lambda t, a: {"a0": 1.0, "a1": 3.0}))
-    _, info = env.reset(seed=0)
-    assert info["pettingzoo_infos"]["a0"] == {"t": 0}
-    _, _, _, _, info = env.step(0)
-    assert info == {"acting_agent": "a1"}
-    _, _, _, _, info = env.step(0)
-    assert info["acting_agent"] == "a0"
-    assert info["pettingzoo_infos"]["a1"] == {"t": 1}
-    assert info["agent_rewards"] == {"a0": 1.0, "a1": 3.0}
 
 
 def test_include_state_appends_state():

@@ -7,7 +7,7 @@ import pytest
 from gymnasium import spaces
 
 from seqmarl.sequential.serialization import import_object, import_path, space_from_dict, space_to_dict
-from tests.toy_envs import reverse_order
+from tests.helpers import reverse_order
 
 SPACES = [
     spaces.Box(-1.0, 1.0, (3,), np.float32),
@@ -36,13 +36,13 @@ def test_unknown_spaces_are_refused():
 
 
 def test_import_paths_name_module_level_objects_only():
-    assert import_path(reverse_order) == "tests.toy_envs:reverse_order"
-    assert import_object("tests.toy_envs:reverse_order") is reverse_order
-    assert import_object("tests.toy_envs.reverse_order") is reverse_order
+    assert import_path(reverse_order) == "tests.helpers:reverse_order"
+    assert import_object("tests.helpers:reverse_order") is reverse_order
+    assert import_object("tests.helpers.reverse_order") is reverse_order
     assert import_object("numpy:random.default_rng") is np.random.default_rng  # attribute path after ':'
     with pytest.raises(ValueError, match="lambda"):
         import_path(lambda: None, "the callable")
     with pytest.raises(ValueError, match="has no attribute 'nope'"):
-        import_object("tests.toy_envs:nope")
+        import_object("tests.helpers:nope")
     with pytest.raises(ValueError, match="Cannot import module"):
         import_object("no_such_package.module:fn")

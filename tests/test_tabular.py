@@ -24,7 +24,7 @@ from seqmarl.tabular import (
     qldt,
     transformed_q_learning,
 )
-from tests.toy_envs import ToyEnv
+from tests.helpers import ToyEnv
 
 
 class ChainEnv(ParallelEnv):
@@ -341,3 +341,17 @@ def test_results_are_reproducible_and_json_ready() -> None:
 def test_sub_step_exploration_learns_too() -> None:
     result = qldt(ChainEnv, budget=3000, eval_every=50, exploration="sub_step", **FAST)
     assert result.reached_optimum
+
+
+def test_the_learners_share_one_signature_and_name_themselves_in_errors():
+    import inspect
+
+    from seqmarl.tabular import q_learning, qldt, transformed_q_learning
+
+    signatures = [inspect.signature(fn) for fn in (q_learning, transformed_q_learning, qldt)]
+    assert signatures[0] == signatures[1] == signatures[2]
+    assert list(signatures[0].parameters)[:3] == ["env_fn", "seed", "budget"]
+    with pytest.raises(TypeError, match=r"qldt\(\) got an unexpected keyword argument 'foo'"):
+        qldt(lambda: None, foo=1)
+    with pytest.raises(ValueError, match="exploration must be 'round' for q_learning"):
+        q_learning(lambda: make("matrix-table1"), budget=2, exploration="sub_step")

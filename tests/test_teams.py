@@ -6,8 +6,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from seqmarl import DecentralizedPolicy, JointPolicy, SequentialEnv, distill, evaluate_joint, make_sequential_vec_env
-from tests.test_vec_env import assert_same, without_time
-from tests.toy_envs import ToyEnv, first_actions
+from tests.helpers import ToyEnv, assert_same, first_actions, without_time
 
 
 def rewards(t, actions):

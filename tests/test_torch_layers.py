@@ -9,7 +9,7 @@ from stable_baselines3 import A2C, DQN, PPO
 
 from seqmarl import AgentAttentionExtractor, JointPolicy, SequentialEnv, make_sequential_vec_env
 from seqmarl.envs import make
-from tests.toy_envs import ToyEnv
+from tests.helpers import ToyEnv
 
 SMALL = {
     PPO: dict(n_steps=32, batch_size=32, n_epochs=1),
@@ -142,15 +142,18 @@ def test_clear_errors():
         AgentAttentionExtractor.policy_kwargs(ToyEnv())
     hidden = SequentialEnv(ToyEnv(), share_actions=False)
     with pytest.raises(ValueError, match="share_actions=False"):
-        AgentAttentionExtractor(hidden.observation_space, encoder=hidden.encoder)
+        AgentAttentionExtractor(hidden.observation_space, layout=hidden.encoder.observation_layout)
     anonymous = SequentialEnv(ToyEnv(), agent_id=False)
     with pytest.raises(ValueError, match="agent_id=False"):
-        AgentAttentionExtractor(anonymous.observation_space, encoder=anonymous.encoder)
+        AgentAttentionExtractor(anonymous.observation_space, layout=anonymous.encoder.observation_layout)
     other = SequentialEnv(ToyEnv(n_agents=4))
     with pytest.raises(ValueError, match="not this SequentialEnv"):
-        AgentAttentionExtractor(other.observation_space, encoder=env.encoder)
+        AgentAttentionExtractor(other.observation_space, layout=env.encoder.observation_layout)
+    layout = env.encoder.observation_layout
     with pytest.raises(ValueError, match="features_dim"):
-        AgentAttentionExtractor(env.observation_space, encoder=env.encoder, n_heads=4, latent_dim=8, features_dim=32)
+        AgentAttentionExtractor(env.observation_space, layout=layout, n_heads=4, latent_dim=8, features_dim=32)
+    with pytest.raises(TypeError, match="layout must be"):  # the layout, not the encoder
+        AgentAttentionExtractor(env.observation_space, layout=env.encoder)
 
 
 # --- ActionConditionedExtractor -------------------------------------------------------------
@@ -160,7 +163,7 @@ def _conditioned_setup(mode="flat"):
     from seqmarl.torch_layers import ActionConditionedExtractor
 
     env = SequentialEnv(make("matrix-multitask"), observation_mode=mode)
-    return env, ActionConditionedExtractor(env.observation_space, encoder=env.encoder)
+    return env, ActionConditionedExtractor(env.observation_space, layout=env.encoder.observation_layout)
 
 
 def test_action_conditioned_features_are_the_outer_product():
@@ -181,7 +184,7 @@ def test_action_conditioned_features_without_the_agent_id():
     from seqmarl.torch_layers import ActionConditionedExtractor
 
     env = SequentialEnv(make("matrix-multitask"), agent_id=False)
-    extractor = ActionConditionedExtractor(env.observation_space, encoder=env.encoder)
+    extractor = ActionConditionedExtractor(env.observation_space, layout=env.encoder.observation_layout)
     obs, _ = env.reset(seed=0)
     parts = env.encoder.split(obs)
     features = extractor(th.as_tensor(obs[None]))[0].numpy()
@@ -205,7 +208,8 @@ def test_action_conditioned_needs_the_encoder_and_trains():
     with pytest.raises(TypeError, match="needs the env's encoder"):
         ActionConditionedExtractor(env.observation_space)
     kwargs = dict(
-        features_extractor_class=ActionConditionedExtractor, features_extractor_kwargs=dict(encoder=env.encoder)
+        features_extractor_class=ActionConditionedExtractor,
+        features_extractor_kwargs=dict(layout=env.encoder.observation_layout),
     )
     for algo in (PPO, DQN):
         model = algo("MlpPolicy", env, policy_kwargs=kwargs, device="cpu", seed=0)

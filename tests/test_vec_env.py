@@ -1,7 +1,5 @@
 """SequentialVecEnv and make_sequential_vec_env: DummyVecEnv(Monitor(SequentialEnv)) as one batched VecEnv."""
 
-from collections.abc import Mapping
-
 import numpy as np
 import pytest
 from stable_baselines3.common.monitor import Monitor
@@ -9,7 +7,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMoni
 
 from seqmarl import SequentialEnv, SequentialVecEnv, make_sequential_vec_env
 from seqmarl.envs import make
-from tests.toy_envs import TOYS, ToyEnv, random_actions
+from tests.helpers import TOYS, ToyEnv, assert_same, random_actions, without_time
 
 
 def rollout(vec_env, n_steps=12, seed=0):
@@ -60,10 +58,12 @@ def test_monitor_reports_team_return_and_auto_reset_keeps_terminal_observation()
     assert "terminal_observation" in infos[0]
 
 
-def test_wrapper_kwargs_are_forwarded():
-    vec_env = make_sequential_vec_env(ToyEnv, n_envs=1, wrapper_kwargs={"order": "random", "share_actions": False})
-    assert vec_env.get_attr("order") == ["random"]
+def test_options_are_forwarded():
+    vec_env = make_sequential_vec_env(ToyEnv, n_envs=1, options={"order": "random", "share_actions": False})
+    assert vec_env.get_attr("options")[0].order == "random"
     assert "slots" not in vec_env.get_attr("encoder")[0].layout
+    with pytest.raises(TypeError, match="wrapper_kwargs"):  # not SB3's make_vec_env meaning, so not taken
+        make_sequential_vec_env(ToyEnv, n_envs=1, wrapper_kwargs={"order": "random"})
 
 
 def test_same_instance_twice_is_refused():
@@ -111,48 +111,9 @@ def test_monitor_dir_is_created(tmp_path, vec_env_cls):
     assert sorted(rows) == [["1.0", "3"], ["1.0", "3"]]  # one episode per copy: team return 1, 3 sub-steps
 
 
-def assert_same(a, b, where=""):
-    """Recursive equality for observations, infos (dicts, arrays, numbers)."""
-    if isinstance(a, Mapping):
-        assert isinstance(b, Mapping) and set(a) == set(b), f"{where}: keys {sorted(a)} != {sorted(b)}"
-        for key in a:
-            assert_same(a[key], b[key], f"{where}.{key}")
-    elif isinstance(a, np.ndarray | np.generic) or isinstance(b, np.ndarray | np.generic):
-        np.testing.assert_array_equal(a, b, err_msg=where)
-        assert np.asarray(a).dtype == np.asarray(b).dtype, (
-            f"{where}: dtype {np.asarray(a).dtype} != {np.asarray(b).dtype}"
-        )
-    elif isinstance(a, list | tuple):
-        assert len(a) == len(b), where
-        for k, (x, y) in enumerate(zip(a, b, strict=True)):
-            assert_same(x, y, f"{where}[{k}]")
-    elif where.endswith(".episode.r"):  # see without_time; SB3's Monitor rounds to 6 decimals, VecMonitor does not
-        assert a == pytest.approx(b, rel=1e-5, abs=1e-6), f"{where}: {a!r} != {b!r}"
-    else:
-        assert a == b, f"{where}: {a!r} != {b!r}"
-
-
-def without_time(infos):
-    """Infos with the episode statistics made comparable across SB3's monitors.
-
-    ``Monitor`` sums a copy's rewards in float64, ``VecMonitor`` in float32: the team return is
-    compared with a relative tolerance of 1e-5, the length exactly; the wall time not at all.
-    """
-    out = []
-    for info in infos:
-        info = dict(info)
-        if "episode" in info:
-            episode = info["episode"]
-            info["episode"] = {"r": float(episode["r"]), "l": int(episode["l"])}
-        out.append(info)
-    return out
-
-
-def compare_step_by_step(env_fn, n_envs=3, n_steps=60, seed=3, **wrapper_kwargs):
-    batched = make_sequential_vec_env(env_fn, n_envs=n_envs, seed=seed, wrapper_kwargs=wrapper_kwargs)
-    reference = make_sequential_vec_env(
-        env_fn, n_envs=n_envs, seed=seed, wrapper_kwargs=wrapper_kwargs, vec_env_cls=DummyVecEnv
-    )
+def compare_step_by_step(env_fn, n_envs=3, n_steps=60, seed=3, **options):
+    batched = make_sequential_vec_env(env_fn, n_envs=n_envs, seed=seed, options=options)
+    reference = make_sequential_vec_env(env_fn, n_envs=n_envs, seed=seed, options=options, vec_env_cls=DummyVecEnv)
     assert isinstance(batched.unwrapped, SequentialVecEnv)
     assert batched.observation_space == reference.observation_space
     assert batched.action_space == reference.action_space
@@ -201,23 +162,6 @@ def test_same_as_dummy_vec_env_on_simple_spread():
     assert compare_step_by_step(lambda: make("mpe2/simple_spread_v3", N=3, max_cycles=5), n_envs=4, n_steps=40) > 0
 
 
-def test_envs_with_different_round_lengths_stay_correct():
-    # copy 0 loses an agent at real step 1, copy 1 never: rounds of length 2 and 3 side by side
-    fns = [lambda: ToyEnv(departures={"a1": 1}, episode_length=6), lambda: ToyEnv(episode_length=6)]
-    vec_env = SequentialVecEnv(fns)
-    vec_env.seed(0)
-    vec_env.reset()
-    acting = []
-    for _ in range(9):
-        acting.append(vec_env.get_attr("acting_agent"))
-        vec_env.step(np.zeros(2, dtype=np.int64))
-    column0 = [a[0] for a in acting]
-    column1 = [a[1] for a in acting]
-    assert column0 == ["a0", "a1", "a2", "a0", "a2", "a0", "a2", "a0", "a2"]
-    assert column1 == ["a0", "a1", "a2"] * 3
-    assert vec_env.get_attr("real_steps") == [4, 3]
-
-
 def test_vec_env_contract():
     vec_env = make_sequential_vec_env(lambda: ToyEnv(n_agents=2, episode_length=2), n_envs=2, seed=0)
     obs = vec_env.reset()
@@ -247,7 +191,7 @@ def test_vec_env_contract():
 def test_seeding_resets_the_random_order_generators():
     def orders(seed):
         vec_env = make_sequential_vec_env(
-            lambda: ToyEnv(episode_length=50), n_envs=2, seed=seed, wrapper_kwargs={"order": "random"}
+            lambda: ToyEnv(episode_length=50), n_envs=2, seed=seed, options={"order": "random"}
         )
         vec_env.reset()
         seen = []
@@ -320,12 +264,12 @@ def test_a_wrong_number_of_actions_says_the_expected_count_and_records_nothing(n
 def test_subprocess_workers_give_the_same_trajectories(workers):
     toy = TOYS["departures"]
     rng = np.random.default_rng(0)
-    single = make_sequential_vec_env(toy, n_envs=3, seed=2, wrapper_kwargs={"order": "random"})
+    single = make_sequential_vec_env(toy, n_envs=3, seed=2, options={"order": "random"})
     multi = make_sequential_vec_env(
         toy,
         n_envs=3,
         seed=2,
-        wrapper_kwargs={"order": "random"},
+        options={"order": "random"},
         vec_env_kwargs={**workers, "start_method": "fork"},
     )
     try:
@@ -350,7 +294,7 @@ def test_ppo_on_both_paths_gives_identical_policies(env_id):
     env_fn = TOYS["departures"] if env_id == "toy-departures" else (lambda: make(env_id))
     models = []
     for cls in [None, DummyVecEnv]:
-        vec_env = make_sequential_vec_env(env_fn, n_envs=3, seed=0, vec_env_cls=cls, wrapper_kwargs={"order": "random"})
+        vec_env = make_sequential_vec_env(env_fn, n_envs=3, seed=0, vec_env_cls=cls, options={"order": "random"})
         model = PPO("MlpPolicy", vec_env, n_steps=16, batch_size=24, n_epochs=2, seed=0, device="cpu")
         model.learn(96)
         models.append(model)

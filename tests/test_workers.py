@@ -12,7 +12,7 @@ import pytest
 from seqmarl import SequentialVecEnv
 from seqmarl.sequential.backends import JointActions, StackedObservations, StepResult
 from seqmarl.sequential.workers import WorkerDiedError, pack_results, receive, unpack_results
-from tests.toy_envs import ToyEnv
+from tests.helpers import ToyEnv
 
 
 def step_result(observations):

@@ -43,33 +43,32 @@ matrix-climbing:
   n_timesteps: 6000
 
 # mpe2's cooperative navigation with 3 agents: T-PPO with the attention extractor over the
-# previous agents' actions (benchmarks/distill.py's settings; 900,000 sub-steps, ~4 min here).
+# previous agents' actions (benchmarks/distill.py's settings, 900,000 sub-steps; its training time:
+# benchmarks/README.md, "Distillation").
 mpe2/simple_spread_v3: &simple_spread
   n_timesteps: 900000
   env_kwargs: {N: 3}
   # 16 copies x 75 sub-steps (the same 1,200 samples per update as 8 x 150): T-PPO calls the policy
-  # n times per real step, and more copies per call keep its wall time per real step within ~1.1x of
-  # the shared-policy route's (benchmarks/suite.py --timing: 1.63x with 8 copies and the extractor)
+  # n times per real step, and more copies per call bring its wall time per real step near the
+  # shared-policy route's (benchmarks/README.md, "What the zoo entries rest on")
   n_envs: 16
   n_steps: 75
   batch_size: 300
   n_epochs: 5
   ent_coef: 0.01
   marl_gae_lambda: 0.95  # per real step (gae_lambda = 0.95 ** (1/n) per sub-step)
-  # MLP: with these settings AgentAttentionExtractor scored -23.9 +- 0.7 against the MLP's -21.6 +- 0.6
-  # (benchmarks/suite.py, 33,000 real steps, 3 seeds), at 1.3x its wall time
-  # seqmarl distill: behaviour cloning plus DAgger rounds (the suite, 33,000 real steps: BC alone on
-  # 20,000 samples kept 15.7 % less of the attention teacher's gain over random; one DAgger round
-  # on 50,000 kept 13.2 % +- 5.0 less of the MLP teacher's, three rounds 10.1 % +- 4.7 with the
-  # default 64 x 64 student; a 256 x 256 student on 100,000: 6.6 % with 3 rounds, 0.4 % +- 4.5 with 5)
+  # MLP, not AgentAttentionExtractor (the suite's figures: benchmarks/README.md, "What the zoo entries
+  # rest on")
+  # seqmarl distill: behaviour cloning plus DAgger rounds, a 256 x 256 student (the figures behind
+  # these settings: benchmarks/README.md, "What the zoo entries rest on")
   distill: {n_samples: 100000, dagger_iterations: 5, net_arch: [256, 256]}
 
 # mpe2 >= 1.2 names it simple_spread_v4 (the same task and arguments)
 mpe2/simple_spread_v4: *simple_spread
 
 # Image observations (20 pistons, 457 x 120 RGB each): kept images in dict mode, SB3's NatureCNN on
-# SuperSuit's 84 x 84 resize, rl-zoo's Atari PPO settings (benchmarks/image_envs.py: ~170 sub-steps/s
-# here, ~0.5 GiB).
+# SuperSuit's 84 x 84 resize, rl-zoo's Atari PPO settings (speed and memory: benchmarks/README.md,
+# "Image observations"; benchmarks/results/image_envs.json).
 butterfly/pistonball_v6:
   env_kwargs: {n_pistons: 20}
   observation_mode: dict
@@ -92,7 +91,8 @@ rware/rware-tiny-2ag-v2: &epymarl
   team_reward: sum
   n_timesteps: 1000000
   # 16 copies x 64 sub-steps (1,024 samples per update, as 8 x 128): fewer policy calls per real
-  # step, T-PPO's wall time per real step ~1x the shared route's (1.3x with 8 copies on 3 players)
+  # step (T-PPO's wall time against the shared route's: benchmarks/README.md, "What the zoo entries
+  # rest on"; benchmarks/results/suite_timing.json)
   n_envs: 16
   n_steps: 64
   batch_size: 256
@@ -161,9 +161,7 @@ mamujoco/HalfCheetah-6x1:
   learning_rate: 3.0e-4
   marl_gae_lambda: 0.95  # per real step (gae_lambda = 0.95 ** (1/n) per sub-step)
   marl_gamma: 0.99
-  # one 256 x 256 student per joint (shared: false) on 100,000 decisions and 3 DAgger rounds. One
-  # network for all six joints with their ids lost 60 % of the teacher's gain over random (suite,
-  # 100,000 real steps; a student of seed 1 fell over: -520 vs its teacher's 130, -634 with 6
-  # DAgger rounds, +540 with a network per joint); at 33,000 real steps 41 % (57 % with 64 x 64 on
-  # 50,000, 42 % with squared error)
+  # one 256 x 256 student per joint (shared: false) on 100,000 decisions and 3 DAgger rounds, not one
+  # network for all six joints with their ids (the figures: benchmarks/README.md, "What the zoo
+  # entries rest on"; benchmarks/results/suite_distill_attempts.jsonl)
   distill: {n_samples: 100000, dagger_iterations: 3, net_arch: [256, 256], shared: false}

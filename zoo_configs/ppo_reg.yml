@@ -14,7 +14,8 @@ default:
   latent_dim: 4
   policy_kwargs: {kl_coef: 1.0e-3, l1_coef: 1.0e-3}
 
-# The settings of benchmarks/distill.py (900,000 sub-steps = 300,000 real steps, ~4 min here).
+# The settings of benchmarks/distill.py (900,000 sub-steps = 300,000 real steps; its training time:
+# benchmarks/README.md, "Distillation").
 mpe2/simple_spread_v3: &simple_spread
   n_timesteps: 900000
   env_kwargs: {N: 3}

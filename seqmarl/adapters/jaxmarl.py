@@ -4,7 +4,8 @@ JaxMARL envs are functional: ``reset(key) -> (obs, state)`` and ``step_env(key, 
 are pure JAX functions. :class:`JaxMarlEnvBatch` jits and vmaps them over ``num_envs`` copies and
 hands the batch to :class:`~seqmarl.SequentialVecEnv` (like :class:`~seqmarl.adapters.vmas.VmasEnvBatch`:
 no Python env object per copy). :class:`JaxMarlParallelEnv` is one copy as a plain PettingZoo
-``ParallelEnv`` (for ``SequentialEnv``, ``JointPolicy``, evaluation and PettingZoo's tests);
+``ParallelEnv`` (for ``SequentialEnv``, ``JointPolicy``, evaluation and PettingZoo's tests: the
+generic :class:`~seqmarl.sequential.backends.BatchParallelEnv` over a batch of one);
 :class:`SmaxParallelEnv` builds SMAX, JaxMARL's StarCraft stand-in, from a SMAC map name.
 
 .. code-block:: python
@@ -39,9 +40,8 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from pettingzoo import ParallelEnv
 
-from seqmarl.sequential.backends import EnvBatch, EnvSpec, ResetResult, StepResult
+from seqmarl.sequential.backends import BatchParallelEnv, EnvBatch, EnvSpec, ResetResult, StepResult
 
 __all__ = ["JaxMarlEnvBatch", "JaxMarlParallelEnv", "SmaxParallelEnv", "make_jaxmarl", "make_smax", "to_gymnasium"]
 
@@ -391,68 +391,27 @@ def _step_copies(
     return keys, next_state, out
 
 
-class JaxMarlParallelEnv(ParallelEnv):
-    """One JaxMARL env as a PettingZoo ``ParallelEnv`` (a :class:`JaxMarlEnvBatch` of one copy).
+class JaxMarlParallelEnv(BatchParallelEnv):
+    """One JaxMARL env as a PettingZoo ``ParallelEnv``.
+
+    The generic :class:`~seqmarl.sequential.backends.BatchParallelEnv` over a
+    :class:`JaxMarlEnvBatch` of one copy; a deep copy compiles nothing (see
+    :meth:`JaxMarlEnvBatch.__deepcopy__`).
 
     :param env: a JaxMARL ``MultiAgentEnv`` or an id for ``jaxmarl.make``.
     :param seed: the seed of the first reset without one.
     :param env_kwargs: forwarded to ``jaxmarl.make`` when ``env`` is an id.
     """
 
-    metadata: dict[str, Any] = {"name": "jaxmarl", "render_modes": []}
+    batch: JaxMarlEnvBatch
 
     def __init__(self, env: Any, seed: int | None = None, **env_kwargs: Any) -> None:
-        self._batch = JaxMarlEnvBatch(env, 1, seed=seed, **env_kwargs)
-        spec = self._batch.spec
-        self.metadata = {**spec.metadata, "is_parallelizable": True}
-        self.possible_agents = list(spec.possible_agents)
-        self.agents: list[str] = []
-        self._observation_spaces = spec.observation_spaces
-        self._action_spaces = spec.action_spaces
-        self.render_mode = None
-        if spec.state_space is not None:
-            self.state_space = spec.state_space
-        self._state: np.ndarray | None = None
-
-    def __deepcopy__(self, memo: dict[int, Any]) -> JaxMarlParallelEnv:
-        """An independent copy that compiles nothing (see :meth:`JaxMarlEnvBatch.__deepcopy__`)."""
-        new = copy.copy(self)
-        new._batch = copy.deepcopy(self._batch, memo)
-        new.agents = list(self.agents)
-        new._observation_spaces = new._batch.spec.observation_spaces
-        new._action_spaces = new._batch.spec.action_spaces
-        return new
+        super().__init__(JaxMarlEnvBatch(env, 1, seed=seed, **env_kwargs))
 
     @property
     def jax_env(self) -> Any:
         """The JaxMARL env underneath."""
-        return self._batch.jax_env
-
-    def observation_space(self, agent: str) -> spaces.Space:
-        return self._observation_spaces[agent]
-
-    def action_space(self, agent: str) -> spaces.Space:
-        return self._action_spaces[agent]
-
-    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
-        result = self._batch.reset([0], [seed], [options], self._batch.spec.state_space is not None)[0]
-        self.agents = list(result.agents)
-        self._state = result.state
-        return dict(result.observations), result.infos
-
-    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
-        result = self._batch.step([0], [actions], self._batch.spec.state_space is not None)[0]
-        self.agents = list(result.agents)
-        self._state = result.state
-        return dict(result.observations), result.rewards, result.terminations, result.truncations, result.infos
-
-    def state(self) -> np.ndarray:
-        """The global state (SMAX's ``world_state``) of the last reset or step."""
-        if self._batch.spec.state_space is None:
-            raise NotImplementedError(f"{self.metadata['name']} has no global state (no 'world_state').")
-        if self._state is None:
-            raise RuntimeError("Call reset() before state().")
-        return self._state
+        return self.batch.jax_env
 
 
 class SmaxParallelEnv(JaxMarlParallelEnv):

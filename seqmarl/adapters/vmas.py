@@ -3,7 +3,8 @@
 :class:`VmasEnvBatch` hands one VMAS environment, which simulates ``num_envs`` copies in one
 torch call, straight to :class:`~seqmarl.SequentialVecEnv`: no Python env object per copy.
 :class:`VmasParallelEnv` is one copy as a plain PettingZoo ``ParallelEnv`` (for
-``SequentialEnv``, ``JointPolicy`` or the SuperSuit route).
+``SequentialEnv``, ``JointPolicy`` or the SuperSuit route): the generic
+:class:`~seqmarl.sequential.backends.BatchParallelEnv` over a batch of one.
 
 .. code-block:: python
 
@@ -22,9 +23,8 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from pettingzoo import ParallelEnv
 
-from seqmarl.sequential.backends import EnvBatch, EnvSpec, ResetResult, StepResult
+from seqmarl.sequential.backends import BatchParallelEnv, EnvBatch, EnvSpec, ResetResult, StepResult
 
 #: real steps per episode unless given: VMAS scenarios run forever without a limit
 DEFAULT_MAX_STEPS = 100
@@ -171,34 +171,14 @@ class VmasEnvBatch(EnvBatch):
         pass
 
 
-class VmasParallelEnv(ParallelEnv):
-    """One VMAS copy as a PettingZoo ``ParallelEnv`` (``num_envs=1``; same options as :class:`VmasEnvBatch`)."""
+class VmasParallelEnv(BatchParallelEnv):
+    """One VMAS copy as a PettingZoo ``ParallelEnv`` (same options as :class:`VmasEnvBatch`).
 
-    metadata = {"name": "vmas", "render_modes": []}
+    The generic :class:`~seqmarl.sequential.backends.BatchParallelEnv` over a :class:`VmasEnvBatch`
+    of one copy.
+    """
 
     def __init__(
         self, scenario: Any, max_steps: int | None = DEFAULT_MAX_STEPS, seed: int | None = None, **kwargs: Any
     ) -> None:
-        self._batch = VmasEnvBatch(scenario, 1, max_steps=max_steps, seed=seed, **kwargs)
-        spec = self._batch.spec
-        self.possible_agents = list(spec.possible_agents)
-        self.agents: list[str] = []
-        self._observation_spaces = spec.observation_spaces
-        self._action_spaces = spec.action_spaces
-        self.render_mode = None
-
-    def observation_space(self, agent: str) -> Any:
-        return self._observation_spaces[agent]
-
-    def action_space(self, agent: str) -> Any:
-        return self._action_spaces[agent]
-
-    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
-        result = self._batch.reset([0], [seed], [options], False)[0]
-        self.agents = list(result.agents)
-        return dict(result.observations), result.infos
-
-    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
-        result = self._batch.step([0], [{a: np.asarray(actions[a]) for a in self.possible_agents}], False)[0]
-        self.agents = list(result.agents)
-        return dict(result.observations), result.rewards, result.terminations, result.truncations, result.infos
+        super().__init__(VmasEnvBatch(scenario, 1, max_steps=max_steps, seed=seed, **kwargs))

@@ -2,9 +2,10 @@
 
 Why: on tasks whose agents earn rewards of their own (LBF's food shares, RWARE's deliveries),
 the SB3 user's shared-policy PPO trains every agent on *its own* reward. Trained on the team
-reward instead, that route falls from 0.753 to 0.351 on LBF 2p (benchmarks/suite.py, sampled
-actions, 3 seeds), below T-PPO on the same team reward (0.456): the team reward adds the other
-agents' rewards to every agent's return, and their noise to its advantage.
+reward instead, that route falls on LBF 2p, below T-PPO on the same team reward (the figures:
+docs/guide/concepts.rst, "Individual credit"; ``benchmarks/results/suite_lbf-2p_team_credit.md``):
+the team reward adds the other agents' rewards to every agent's return, and their noise to its
+advantage.
 
 How: SB3's GAE runs along the sub-step chain (agent 1, agent 2, ... of a round, then the next
 round) on the team reward of the last sub-step. :class:`IndividualCreditRolloutBuffer` runs it

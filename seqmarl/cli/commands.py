@@ -13,10 +13,9 @@ from typing import Any, cast
 import yaml
 
 from seqmarl.envs import MatrixGame
-from seqmarl.joint import JointPolicy, read_policy_entry
+from seqmarl.joint import JointPolicy
 from seqmarl.zoo.errors import UsageError
-from seqmarl.zoo.experiment import make_env, options_of, resolve_config, run_training, wrappers_of
-from seqmarl.zoo.hyperparams import ALGOS
+from seqmarl.zoo.experiment import Experiment, TrainingFlags, make_env, run_training, wrappers_of
 from seqmarl.zoo.interrupt import Interruption
 from seqmarl.zoo.run_folder import RunFolder, write_text
 
@@ -55,38 +54,30 @@ def train(args: argparse.Namespace) -> None:
     if args.trained_agent is not None and not Path(args.trained_agent).is_file():
         raise UsageError(f"-i {args.trained_agent}: no such file (a saved model or checkpoint zip).")
     # the env id, the YAML and its keys, before a run folder is created
-    resolve_config(args.algo, args.env, overrides, env_kwargs, args.conf, warn=_warning)
+    experiment = Experiment.resolve(args.algo, args.env, overrides, env_kwargs, args.conf, warn=_warning)
+    flags = TrainingFlags(
+        seed=args.seed,
+        n_timesteps=args.n_timesteps,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+        eval_deterministic=not args.eval_stochastic,
+        max_episode_steps=args.max_episode_steps,
+        save_freq=args.save_freq,
+        vec_env=args.vec_env,
+        n_workers=args.n_workers,
+        check_env=args.check_env,
+        initial_model=args.trained_agent,
+        device=args.device,
+        verbose=args.verbose,
+        progress_bar=args.progress,
+    )
     new_folders = [p for p in (Path(args.log_folder) / args.algo, Path(args.log_folder)) if not p.exists()]
     run = RunFolder.create(args.log_folder, args.algo, args.env)
     with Interruption() as interruption:
         try:
             write_text(run.path / "args.yml", yaml.safe_dump(vars(args) | {"func": "train"}, sort_keys=True))
             write_text(run.path / "command.txt", " ".join(["seqmarl", *sys.argv[1:]]) + "\n")
-            result = run_training(
-                args.algo,
-                args.env,
-                run,
-                seed=args.seed,
-                overrides=overrides,
-                env_kwargs=env_kwargs,
-                config_dir=args.conf,
-                n_timesteps=args.n_timesteps,
-                eval_freq=args.eval_freq,
-                eval_episodes=args.eval_episodes,
-                save_freq=args.save_freq,
-                vec_env=args.vec_env,
-                n_workers=args.n_workers,
-                progress_bar=args.progress,
-                device=args.device,
-                verbose=args.verbose,
-                initial_model=args.trained_agent,
-                interruption=interruption,
-                check_env=args.check_env,
-                eval_callback_kwargs={
-                    "max_episode_steps": args.max_episode_steps,
-                    "deterministic": not args.eval_stochastic,
-                },
-            )
+            result = run_training(experiment, run, flags, interruption=interruption)
         except UsageError:  # a run refused before training leaves no folder behind
             shutil.rmtree(run.path)
             for folder in new_folders:
@@ -158,14 +149,7 @@ def _load_run(args: argparse.Namespace) -> tuple[RunFolder, JointPolicy, dict[st
     config = run.read_config()
     env_kwargs = {**(config.get("env_kwargs") or {}), **parse_key_values(args.env_kwargs, "--env-kwargs")}
     try:
-        if read_policy_entry(path) is not None:
-            policy = JointPolicy.load(path, env=make_env(args.env, env_kwargs, wrappers_of(config)), device=args.device)
-        else:  # a plain SB3 zip (a run of an older seqmarl): options from config.yml
-            try:
-                model = ALGOS[args.algo].load(path, device=args.device)
-            except Exception as exc:  # SB3 raises many kinds for a file it cannot read
-                raise ValueError(f"{path} could not be loaded by {ALGOS[args.algo].__name__}.load: {exc}") from exc
-            policy = JointPolicy(model, make_env(args.env, env_kwargs, wrappers_of(config)), options_of(config))
+        policy = JointPolicy.load(path, env=make_env(args.env, env_kwargs, wrappers_of(config)), device=args.device)
     except ValueError as exc:
         raise UsageError(f"{exc} ({run.alternatives(path)})") from exc
     return run, policy, env_kwargs

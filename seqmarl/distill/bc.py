@@ -225,7 +225,6 @@ def distill(
     progress_bar: bool = True,
     device: str = "cpu",
     options: SequentialOptions | Mapping[str, Any] | None = None,
-    wrapper_kwargs: Mapping[str, Any] | None = None,
 ) -> DecentralizedPolicy:
     """Distill a sequentially trained model into decentralized per-agent policies.
 
@@ -266,7 +265,6 @@ def distill(
     :param device: torch device of the decentralized networks.
     :param options: the :class:`~seqmarl.SequentialOptions` the model was trained with, when
         ``env_fn`` builds a PettingZoo env and ``model`` is not a ``JointPolicy``.
-    :param wrapper_kwargs: the options as a dict (the former name of ``options``).
     :return: the :class:`DecentralizedPolicy`; ``policy.info`` holds the training curve,
         action agreement and timings.
     """
@@ -292,9 +290,7 @@ def distill(
     wall, cpu = time.perf_counter(), time.process_time()
     if seed is not None:
         th.manual_seed(seed)
-    if options is not None and wrapper_kwargs is not None:
-        raise ValueError("Pass the sequential options once: `options=` or `wrapper_kwargs=`, not both.")
-    joint, envs = _environments(model, env_fn, n_envs, options if options is not None else wrapper_kwargs)
+    joint, envs = _environments(model, env_fn, n_envs, options)
     first = envs[0]
     agents = joint.possible_agents
     policy = DecentralizedPolicy(

@@ -16,8 +16,8 @@ import numpy as np
 
 from seqmarl.distill.policy import DecentralizedPolicy
 from seqmarl.joint import JointPolicy
-from seqmarl.sequential.round import live_agents
-from seqmarl.sequential.teams import other_actions, others_generator
+from seqmarl.sequential.backends import LocalEnvBatch
+from seqmarl.sequential.real_step import RealStepper
 
 #: ``behaviour(observations, infos) -> {agent: action}`` for a policy other than the sequential one
 Behaviour = Callable[[dict[str, Any], dict[str, Any]], dict[str, Any]]
@@ -81,29 +81,25 @@ class Collector:
         self._box_dims = (
             np.arange(rules.encoding_dim)[None, :] < rules.box_dims[:, None] if rules.kind == "box" else np.zeros(0)
         )
-        self._state: list[tuple[dict, dict, list[str]]] = []
-        self._others: list[np.random.Generator] = []
+        # the real step of training and evaluation: the other team's actions, who is live
+        self._stepper = RealStepper(LocalEnvBatch([lambda env=env: env for env in self.envs]), joint.options,
+                                    self.encoder.agents)  # fmt: skip
+        self._state: list[tuple[Any, Any, list[str]]] = []
         self._episode_ids: list[int] = []
         self._next_episode = 0
         self._next_step = 0
         for index in range(len(self.envs)):
             self._state.append(self._reset(index))
 
-    def _reset(self, index: int) -> tuple[dict, dict, list[str]]:
-        env = self.envs[index]
-        seed = int(self._rng.integers(2**31 - 1))
-        observations, infos = env.reset(seed=seed)
-        # the other team's random actions in this episode (the one seeding rule of seqmarl.sequential.teams)
-        if len(self._others) <= index:
-            self._others.append(others_generator(seed))
-        else:
-            self._others[index] = others_generator(seed)
+    def _reset(self, index: int) -> tuple[Any, Any, list[str]]:
+        # the seed also seeds the episode's other team (the one seeding rule of seqmarl.sequential.teams)
+        results, lives = self._stepper.reset([index], [int(self._rng.integers(2**31 - 1))])
         if len(self._episode_ids) <= index:
             self._episode_ids.append(self._next_episode)
         else:
             self._episode_ids[index] = self._next_episode
         self._next_episode += 1
-        return observations, infos, live_agents(self.encoder.agents, env.agents)
+        return results[0].observations, results[0].infos, lives[0]
 
     def collect(
         self,
@@ -154,6 +150,7 @@ class Collector:
                     infos=infos,
                 )
             joints = labels.joint_actions()
+            moved: list[dict[str, Any]] = []
             for index in range(len(self.envs)):
                 # The own observations and masks of the round are the encoder's, given only each
                 # agent's data: exactly what the agent sees at decentralized execution.
@@ -170,12 +167,16 @@ class Collector:
                 count += len(agents)
                 self._next_step += 1
                 if behaviour is None:
-                    actions = joints[index]
+                    moved.append(joints[index])
                 elif isinstance(behaviour, bool | DecentralizedPolicy):
-                    actions = moves[index]
+                    moved.append(moves[index])
                 else:
-                    actions = behaviour({a: observations[index][a] for a in lives[index]}, infos[index])
-                self._state[index] = self._advance(index, actions)
+                    moved.append(behaviour({a: observations[index][a] for a in lives[index]}, infos[index]))
+            copies = list(range(len(self.envs)))
+            for index, step in zip(copies, self._stepper.step(copies, [dict(a) for a in moved]), strict=True):
+                self._state[index] = self._reset(index) if step.ended else (
+                    step.result.observations, step.result.infos, step.live
+                )  # fmt: skip
             if progress is not None:
                 progress.update(int(labels.length.sum()))
         return Dataset(
@@ -186,15 +187,3 @@ class Collector:
             step=np.concatenate(step_rows).astype(np.int64),
             episode=np.concatenate(episode_rows).astype(np.int64),
         )
-
-    def _advance(self, index: int, actions: dict[str, Any]) -> tuple[dict, dict, list[str]]:
-        env = self.envs[index]
-        current, current_infos, _ = self._state[index]
-        # a team: the other agents act by the options' `others` (nothing without teams)
-        others = other_actions(self.joint.options, env.action_space, env.agents, current, current_infos,
-                               self._others[index])
-        observations, _, terminations, truncations, infos = env.step({**actions, **others})
-        live = live_agents(self.encoder.agents, env.agents, terminations, truncations)
-        if not live:
-            return self._reset(index)
-        return observations, infos, live

@@ -98,6 +98,36 @@ class AgentNetworks(nn.Module):
         return out
 
 
+def evaluate_decentralized(
+    policy: DecentralizedPolicy,
+    env: Any,
+    n_eval_episodes: int = 10,
+    deterministic: bool = True,
+    seed: int | None = None,
+    return_episode_rewards: bool = False,
+    episode_end_callback: EpisodeEndCallback | None = None,
+) -> tuple[float, float] | tuple[list[float], list[int]]:
+    """Team return of a decentralized policy in the original PettingZoo env.
+
+    The counterpart of :func:`~seqmarl.evaluate_joint`, with the same episode seeding
+    (episode ``i`` is reset with ``seed + i``) and team reward.
+
+    :param episode_end_callback: called with each episode's last info dict (e.g. :class:`~seqmarl.evaluation.WinRate`).
+    :return: ``(mean, std)`` of the team return, or ``(returns, lengths)``.
+    """
+    checks.count("n_eval_episodes", n_eval_episodes)
+    par_env = policy.check_env(env)
+
+    def act(observations: Mapping[str, Any], infos: Mapping[str, Any], live: list[str]) -> dict[str, Any]:
+        return policy.predict({a: observations[a] for a in live}, deterministic, infos=infos)
+
+    returns, lengths = play_episodes(par_env, policy.possible_agents, act, policy.options, n_eval_episodes, seed,
+                                     episode_end_callback=episode_end_callback)  # fmt: skip
+    if return_episode_rewards:
+        return returns, lengths
+    return float(np.mean(returns)), float(np.std(returns))
+
+
 class DecentralizedPolicy:
     """Decentralized execution: each agent acts on its own observation (and own action mask) only.
 
@@ -274,19 +304,7 @@ class DecentralizedPolicy:
         return results
 
     # ------------------------------------------------------------------ evaluation
-    def evaluate(
-        self,
-        env: Any,
-        n_eval_episodes: int = 10,
-        deterministic: bool = True,
-        seed: int | None = None,
-        return_episode_rewards: bool = False,
-        episode_end_callback: EpisodeEndCallback | None = None,
-    ) -> tuple[float, float] | tuple[list[float], list[int]]:
-        """Team return in the original PettingZoo env (like :func:`~seqmarl.evaluate_joint`)."""
-        return evaluate_decentralized(
-            self, env, n_eval_episodes, deterministic, seed, return_episode_rewards, episode_end_callback
-        )
+    evaluate = evaluate_decentralized  # policy.evaluate(env, ...) is evaluate_decentralized(policy, env, ...)
 
     def check_env(self, env: Any) -> Any:
         """The PettingZoo env of ``env``, after checking it is the env this policy was made for.
@@ -379,33 +397,3 @@ class DecentralizedPolicy:
         policy.network.load_state_dict(state)
         policy.info = DistillInfo(**meta["info"])
         return policy
-
-
-def evaluate_decentralized(
-    policy: DecentralizedPolicy,
-    env: Any,
-    n_eval_episodes: int = 10,
-    deterministic: bool = True,
-    seed: int | None = None,
-    return_episode_rewards: bool = False,
-    episode_end_callback: EpisodeEndCallback | None = None,
-) -> tuple[float, float] | tuple[list[float], list[int]]:
-    """Team return of a decentralized policy in the original PettingZoo env.
-
-    The counterpart of :func:`~seqmarl.evaluate_joint`, with the same episode seeding
-    (episode ``i`` is reset with ``seed + i``) and team reward.
-
-    :param episode_end_callback: called with each episode's last info dict (e.g. :class:`~seqmarl.evaluation.WinRate`).
-    :return: ``(mean, std)`` of the team return, or ``(returns, lengths)``.
-    """
-    checks.count("n_eval_episodes", n_eval_episodes)
-    par_env = policy.check_env(env)
-
-    def act(observations: Mapping[str, Any], infos: Mapping[str, Any], live: list[str]) -> dict[str, Any]:
-        return policy.predict({a: observations[a] for a in live}, deterministic, infos=infos)
-
-    returns, lengths = play_episodes(par_env, policy.possible_agents, act, policy.options, n_eval_episodes, seed,
-                                     episode_end_callback=episode_end_callback)  # fmt: skip
-    if return_episode_rewards:
-        return returns, lengths
-    return float(np.mean(returns)), float(np.std(returns))

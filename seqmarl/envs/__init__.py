@@ -9,24 +9,13 @@ This subpackage knows nothing of the rest of seqmarl: any PettingZoo consumer ca
     print(env.optimal_value())  # 10.0: the best expected team reward per episode
 """
 
-from .matrix_game import ActFn, MatrixGame, ProbFn
-from .presets import CLIMBING, HETERO, MULTITASK_MATRICES, RISKY3, TABLE1, TABLE3, TABLE5, penalty
-from .registry import EnvFactory, make, register, registered_ids
+# Each module lists its public names once (its __all__); the package re-exports them all.
+from . import matrix_game, presets, registry
+from .matrix_game import *  # noqa: F403
+from .presets import *  # noqa: F403
+from .registry import *  # noqa: F403
 
-__all__ = [
-    "CLIMBING",
-    "HETERO",
-    "MULTITASK_MATRICES",
-    "RISKY3",
-    "TABLE1",
-    "TABLE3",
-    "TABLE5",
-    "ActFn",
-    "EnvFactory",
-    "MatrixGame",
-    "ProbFn",
-    "make",
-    "penalty",
-    "register",
-    "registered_ids",
-]
+__all__: list[str] = []  # the `+=` form, which type checkers read
+__all__ += matrix_game.__all__
+__all__ += presets.__all__
+__all__ += registry.__all__

@@ -133,12 +133,22 @@ def _gymnasium_multi_agent(task: str, **kwargs: Any) -> ParallelEnv:
         raise UnknownTaskError(task) from exc
 
 
-def _vmas(scenario: str, **kwargs: Any) -> ParallelEnv:
-    from seqmarl.adapters.vmas import VmasParallelEnv
+def _module_family(package: str, prefix: str, needs: str, extra: str) -> Family:
+    """A family of env modules ``<package>.<name>`` (:func:`_module_env`), listed for suggestions."""
+    return Family(_module_env(package, prefix), needs, extra, lambda: _submodules(package))
 
-    if scenario not in _vmas_scenarios():
-        raise UnknownTaskError(scenario)
-    return VmasParallelEnv(scenario, **kwargs)
+
+def _adapter_family(adapter: str, package: str, extra: str, tasks: Callable[[], list[str]]) -> Family:
+    """A family of ``adapter(task, **kwargs)`` (``"module:Class"``, imported then) for the tasks of ``tasks()``."""
+
+    def build(task: str, **kwargs: Any) -> ParallelEnv:
+        if task not in tasks():
+            raise UnknownTaskError(task)
+        module, _, name = adapter.partition(":")
+        env: ParallelEnv = getattr(importlib.import_module(module), name)(task, **kwargs)
+        return env
+
+    return Family(build, package, extra, tasks)
 
 
 def _vmas_scenarios() -> list[str]:
@@ -159,26 +169,10 @@ def _mamujoco_tasks() -> list[str]:
             "Swimmer-2x1", "Walker2d-2x3", "ManySegmentSwimmer-10x2"]  # fmt: skip
 
 
-def _smax(map_name: str, **kwargs: Any) -> ParallelEnv:
-    if map_name not in _smax_maps():
-        raise UnknownTaskError(map_name)
-    from seqmarl.adapters.jaxmarl import SmaxParallelEnv
-
-    return SmaxParallelEnv(map_name, **kwargs)
-
-
 def _smax_maps() -> list[str]:
     from jaxmarl.environments.smax.smax_env import MAP_NAME_TO_SCENARIO
 
     return sorted(MAP_NAME_TO_SCENARIO)
-
-
-def _jaxmarl(env_id: str, **kwargs: Any) -> ParallelEnv:
-    if env_id not in _jaxmarl_ids():
-        raise UnknownTaskError(env_id)
-    from seqmarl.adapters.jaxmarl import JaxMarlParallelEnv
-
-    return JaxMarlParallelEnv(env_id, **kwargs)
 
 
 def _jaxmarl_ids() -> list[str]:
@@ -188,44 +182,34 @@ def _jaxmarl_ids() -> list[str]:
 
 
 FAMILIES: dict[str, Family] = {
-    "mpe2": Family(_module_env("mpe2", "mpe2"), "mpe2", "mpe2", lambda: _submodules("mpe2")),
+    "mpe2": _module_family("mpe2", "mpe2", "mpe2", "mpe2"),
     "lbf": Family(_gymnasium_multi_agent, "lbforaging", "lbf", _gymnasium_ids("lbforaging", "Foraging")),
     "rware": Family(_gymnasium_multi_agent, "rware", "rware", _gymnasium_ids("rware", "rware")),
-    "vmas": Family(_vmas, "vmas", "vmas", _vmas_scenarios),
+    "vmas": _adapter_family("seqmarl.adapters.vmas:VmasParallelEnv", "vmas", "vmas", _vmas_scenarios),
     "mamujoco": Family(_mamujoco, "gymnasium_robotics", "mamujoco", _mamujoco_tasks),
-    "butterfly": Family(
-        _module_env("pettingzoo.butterfly", "butterfly"),
-        "pygame",
-        "butterfly",
-        lambda: _submodules("pettingzoo.butterfly"),
-    ),
-    "magent2": Family(
-        _module_env("magent2.environments", "magent2"),
-        "magent2",
-        "magent2",
-        lambda: _submodules("magent2.environments"),
-    ),
-    "smax": Family(_smax, "jaxmarl", "jaxmarl", _smax_maps),
-    "jaxmarl": Family(_jaxmarl, "jaxmarl", "jaxmarl", _jaxmarl_ids),
+    "butterfly": _module_family("pettingzoo.butterfly", "butterfly", "pygame", "butterfly"),
+    "magent2": _module_family("magent2.environments", "magent2", "magent2", "magent2"),
+    "smax": _adapter_family("seqmarl.adapters.jaxmarl:SmaxParallelEnv", "jaxmarl", "jaxmarl", _smax_maps),
+    "jaxmarl": _adapter_family("seqmarl.adapters.jaxmarl:JaxMarlParallelEnv", "jaxmarl", "jaxmarl", _jaxmarl_ids),
 }
 
 
-def _vmas_batch(scenario: str, num_envs: int, seed: int | None, **kwargs: Any) -> Any:
+def _vmas_batch(task: str, num_envs: int, seed: int | None, **kwargs: Any) -> Any:
     from seqmarl.adapters.vmas import VmasEnvBatch
 
-    return VmasEnvBatch(scenario, num_envs, seed=seed, **kwargs)
+    return VmasEnvBatch(task, num_envs, seed=seed, **kwargs)
 
 
-def _smax_batch(map_name: str, num_envs: int, seed: int | None, **kwargs: Any) -> Any:
+def _smax_batch(task: str, num_envs: int, seed: int | None, **kwargs: Any) -> Any:
     from seqmarl.adapters.jaxmarl import JaxMarlEnvBatch, make_smax
 
-    return JaxMarlEnvBatch(make_smax(map_name, **kwargs), num_envs, seed=seed)
+    return JaxMarlEnvBatch(make_smax(task, **kwargs), num_envs, seed=seed)
 
 
-def _jaxmarl_batch(env_id: str, num_envs: int, seed: int | None, **kwargs: Any) -> Any:
+def _jaxmarl_batch(task: str, num_envs: int, seed: int | None, **kwargs: Any) -> Any:
     from seqmarl.adapters.jaxmarl import JaxMarlEnvBatch
 
-    return JaxMarlEnvBatch(env_id, num_envs, seed=seed, **kwargs)
+    return JaxMarlEnvBatch(task, num_envs, seed=seed, **kwargs)
 
 
 #: families simulated as one batch of copies (torch or JAX): ``build(task, num_envs, seed, **kwargs)``

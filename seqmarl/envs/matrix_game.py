@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numbers
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, Final, cast
 
 import gymnasium
 import numpy as np
@@ -33,6 +33,15 @@ ProbFn = Callable[[ObsDict], npt.ArrayLike]
 
 _CONFIG_ATOL = 1e-6  # task_probs / task_transitions typed by hand or computed in float64
 _POLICY_ATOL = 1e-5  # joint probabilities from float32 networks, multiplied across agents
+
+
+def _array_view(attribute: str, doc: str) -> Any:
+    """A property that returns the frozen array ``env.<attribute>`` and cannot be set (typed where it is used)."""
+
+    def get(env: MatrixGame) -> FloatArray:
+        return cast(FloatArray, getattr(env, attribute))
+
+    return property(get, doc=doc)
 
 
 class MatrixGame(ParallelEnv):
@@ -64,6 +73,12 @@ class MatrixGame(ParallelEnv):
         "name": "matrix_game",
         "is_parallelizable": True,
     }
+
+    payoffs: Final[FloatArray] = _array_view("_payoffs", "Read-only payoff tensors, shape ``(M, k_1, ..., k_n)``.")
+    transition_matrix: Final[FloatArray] = _array_view(
+        "_transitions", "Read-only ``(M, M)`` task transition matrix; the identity when tasks are fixed."
+    )
+    task_probs: Final[FloatArray] = _array_view("_task_probs", "Read-only initial task distribution, shape ``(M,)``.")
 
     def __init__(
         self,
@@ -127,21 +142,6 @@ class MatrixGame(ParallelEnv):
         self._t: int = 0
         self._has_reset: bool = False
         self._last: tuple[int, tuple[int, ...], float] | None = None  # (task, joint action, reward)
-
-    @property
-    def payoffs(self) -> FloatArray:
-        """Read-only payoff tensors, shape ``(M, k_1, ..., k_n)``."""
-        return self._payoffs
-
-    @property
-    def transition_matrix(self) -> FloatArray:
-        """Read-only ``(M, M)`` task transition matrix; the identity when tasks are fixed."""
-        return self._transitions
-
-    @property
-    def task_probs(self) -> FloatArray:
-        """Read-only initial task distribution, shape ``(M,)``."""
-        return self._task_probs
 
     @property
     def task(self) -> int:
@@ -274,13 +274,11 @@ class MatrixGame(ParallelEnv):
         :param gamma: discount factor in ``[0, 1]``.
         :return: array of shape ``(M,)``.
         """
-        gamma = as_gamma(gamma)
-        stage = np.empty((self.episode_length, self.n_tasks))
-        for t in range(self.episode_length):
-            for m in range(self.n_tasks):
-                joint = self._joint_action(act_fn(self.observation_for(m, t)), self.possible_agents)
-                stage[t, m] = self._payoffs[m][joint]
-        return self._backward(stage, gamma)
+
+        def payoff(task: int, observations: ObsDict) -> float:
+            return float(self._payoffs[task][self._joint_action(act_fn(observations), self.possible_agents)])
+
+        return self._policy_values(payoff, gamma)
 
     def exact_score(self, act_fn: ActFn) -> float:
         """The score the paper plots: the summed exact return of ``act_fn`` from every start task."""
@@ -298,20 +296,19 @@ class MatrixGame(ParallelEnv):
         :param gamma: discount factor in ``[0, 1]``.
         :return: array of shape ``(M,)``.
         """
-        gamma = as_gamma(gamma)
-        stage = np.empty((self.episode_length, self.n_tasks))
-        for t in range(self.episode_length):
-            for m in range(self.n_tasks):
-                probs = np.asarray(prob_fn(self.observation_for(m, t)), dtype=np.float64)
-                if probs.shape != self.action_counts:
-                    raise ValueError(
-                        f"prob_fn must return joint action probabilities of shape {self.action_counts}, "
-                        f"got shape {probs.shape}."
-                    )
-                # Check the flattened joint distribution: the tensor sums to 1 as a whole.
-                flat = as_distribution(probs.reshape(-1), (probs.size,), "prob_fn output", _POLICY_ATOL)
-                stage[t, m] = float(flat @ self._payoffs[m].reshape(-1))
-        return self._backward(stage, gamma)
+
+        def expected_payoff(task: int, observations: ObsDict) -> float:
+            probs = np.asarray(prob_fn(observations), dtype=np.float64)
+            if probs.shape != self.action_counts:
+                raise ValueError(
+                    f"prob_fn must return joint action probabilities of shape {self.action_counts}, "
+                    f"got shape {probs.shape}."
+                )
+            # Check the flattened joint distribution: the tensor sums to 1 as a whole.
+            flat = as_distribution(probs.reshape(-1), (probs.size,), "prob_fn output", _POLICY_ATOL)
+            return float(flat @ self._payoffs[task].reshape(-1))
+
+        return self._policy_values(expected_payoff, gamma)
 
     def optimal_joint_actions(self, task: int) -> list[tuple[int, ...]]:
         """:param task: task id in ``[0, M)``.
@@ -378,6 +375,16 @@ class MatrixGame(ParallelEnv):
             task, joint, reward = self._last
             lines.append(f"last joint action {joint} in task {task} -> reward {reward:g}")
         return "\n".join(lines)
+
+    def _policy_values(self, payoff: Callable[[int, ObsDict], float], gamma: float) -> FloatArray:
+        """A memoryless policy's exact values from each start task: ``payoff(task, observations)`` is its
+        expected payoff in ``task`` (queried once per task and time step), then backward induction."""
+        gamma = as_gamma(gamma)
+        stage = np.empty((self.episode_length, self.n_tasks))
+        for t in range(self.episode_length):
+            for m in range(self.n_tasks):
+                stage[t, m] = payoff(m, self.observation_for(m, t))
+        return self._backward(stage, gamma)
 
     def _backward(self, stage_reward: npt.ArrayLike, gamma: float) -> FloatArray:
         """Values ``V_0`` from ``stage_reward[t, m]``, the expected reward of move ``t`` in task ``m``."""

@@ -1,7 +1,7 @@
 """The sequential transformation: options, encoder, action rules, the round engine, the env and vec env."""
 
 from seqmarl.sequential.actions import ActionRules
-from seqmarl.sequential.backends import EnvBatch, LocalEnvBatch
+from seqmarl.sequential.backends import BatchParallelEnv, EnvBatch, LocalEnvBatch
 from seqmarl.sequential.encoding import SequentialEncoder
 from seqmarl.sequential.engine import RoundEngine
 from seqmarl.sequential.env import EpisodeOverError, SequentialEnv, transformed_gamma
@@ -14,6 +14,7 @@ from seqmarl.sequential.workers import SubprocEnvBatch, WorkerDiedError
 
 __all__ = [
     "ActionRules",
+    "BatchParallelEnv",
     "EnvBatch",
     "EpisodeOverError",
     "LocalEnvBatch",

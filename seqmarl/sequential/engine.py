@@ -17,21 +17,12 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
-from seqmarl.sequential.backends import EnvBatch, JointActions, StepResult
+from seqmarl.sequential.backends import EnvBatch, JointActions
 from seqmarl.sequential.contract import ContractLevel, EnvContract
 from seqmarl.sequential.encoding import SequentialEncoder
-from seqmarl.sequential.options import Order, SequentialOptions, TeamReward
-from seqmarl.sequential.round import RoundBatch, live_agents
-from seqmarl.sequential.teams import learner_rewards, other_actions, others_generator
-
-
-def ended_by_termination(ended: Sequence[str], terminations: Mapping[str, Any]) -> bool:
-    """The episode-end rule: ``terminated`` only if every agent of the last round was terminated.
-
-    Otherwise (some were truncated, e.g. by a time limit) the episode is ``truncated``, so SB3
-    bootstraps its value.
-    """
-    return all(bool(terminations.get(agent, False)) for agent in ended)
+from seqmarl.sequential.options import SequentialOptions
+from seqmarl.sequential.real_step import RealStep, RealStepper
+from seqmarl.sequential.round import RoundBatch
 
 
 def copied(infos: Mapping[str, Any]) -> dict[str, Any]:
@@ -106,15 +97,6 @@ class TransformationAttributes:
         """Number of possible agents (sub-steps in a full round)."""
         return self.encoder.n_agents
 
-    @property
-    def order(self) -> Order:
-        """The acting-order option (``options.order``)."""
-        return self.options.order
-
-    @property
-    def team_reward(self) -> TeamReward:
-        """The team-reward option (``options.team_reward``)."""
-        return self.options.team_reward
 
 
 class RoundEngine:
@@ -145,23 +127,34 @@ class RoundEngine:
         self.num_envs = batch.num_envs
         self.contract = EnvContract(spec.possible_agents, spec.observation_spaces, check_env_contract)
         self.rounds = RoundBatch(self.encoder, self.num_envs)
+        #: the real step between rounds (the other team, the team reward, who is live)
+        self.stepper = RealStepper(batch, options, self.encoder.agents, self.encoder.includes_state, self.contract)
         #: the generator of each copy's random acting orders (``None``: not seeded yet)
-        self.rngs: list[np.random.Generator | None] = [None] * self.num_envs
+        self._order_rngs: list[np.random.Generator | None] = [None] * self.num_envs
         #: real env steps of each copy over its lifetime (sub-steps are ``n_agents`` times more)
-        self.real_steps = np.zeros(self.num_envs, dtype=np.int64)
+        self.real_steps = self.stepper.real_steps
         self._time_limit_info = time_limit_info
-        #: teams: only the learners are in the rounds; the others act on the copy's latest results
-        self._teams = options.learners is not None
-        self._latest: list[Any] = [None] * self.num_envs
-        #: each copy's generator of ``others="random"`` (teams.others_generator of its reset seed)
-        self._others = [others_generator(None) for _ in range(self.num_envs if self._teams else 0)]
+        self._pack = options.learners is None  # teams add the others' actions to the dicts
 
-    def rng(self, i: int) -> np.random.Generator:
-        """Copy ``i``'s order generator (seeded lazily, like gymnasium's ``np_random``)."""
-        rng = self.rngs[i]
+    def order_rng(self, i: int) -> np.random.Generator:
+        """Copy ``i``'s generator of random acting orders: seeded by a seeded :meth:`reset` as gymnasium
+        seeds an env's ``np_random`` (``seeding.np_random(seed)``), else created unseeded on first use."""
+        rng = self._order_rngs[i]
         if rng is None:
-            rng = self.rngs[i] = seeding.np_random()[0]
+            rng = self._order_rngs[i] = seeding.np_random()[0]
         return rng
+
+    def set_order_rng(self, i: int, rng: np.random.Generator) -> None:
+        """Draw copy ``i``'s random acting orders from ``rng`` from now on."""
+        self._order_rngs[i] = rng
+
+    def acting_agents(self, rows: Sequence[int] | None = None) -> list[str]:
+        """The acting agent of each copy's round (of ``rows``; of a complete round: any agent)."""
+        return self.rounds.acting_agents(None if rows is None else np.asarray(rows, dtype=np.int64))
+
+    def action_masks(self) -> np.ndarray:
+        """Valid actions of every copy's acting agent, shape ``(num_envs, action_encoding_dim)``."""
+        return self.rounds.action_masks()
 
     # ------------------------------------------------------------------ episodes
     def reset(
@@ -169,26 +162,20 @@ class RoundEngine:
     ) -> list[dict[str, Any]]:
         """Reset the envs of ``rows`` and begin their first rounds.
 
+        A seeded reset also seeds the copy's acting orders (:meth:`order_rng`) and its others
+        (teams); an unseeded one goes on with their streams.
+
         :return: each copy's reset info (``acting_agent``, ``pettingzoo_infos``).
         :raises ValueError: if an env has no live agent after ``reset()``.
         """
-        results = self.batch.reset(rows, seeds, reset_options, self.encoder.includes_state)
-        if self._teams:  # a seeded reset seeds the copy's others; an unseeded one goes on with its stream
-            for i, seed in zip(rows, seeds, strict=True):
-                if seed is not None:
-                    self._others[i] = others_generator(seed)
-        lives = [live_agents(self.encoder.agents, result.agents) for result in results]
-        for i, live, result in zip(rows, lives, results, strict=True):
-            self.contract.check(result.agents, result.observations, live, 0, i)
-        if not all(lives):
-            raise ValueError("The PettingZoo env has no live agents right after reset().")
-        orders = [self.options.draw_order(live, self.rng(i)) for i, live in zip(rows, lives, strict=True)]
+        for i, seed in zip(rows, seeds, strict=True):
+            if seed is not None:
+                self._order_rngs[i] = seeding.np_random(seed)[0]
+        results, lives = self.stepper.reset(rows, seeds, reset_options)
+        orders = [self.options.draw_order(live, self.order_rng(i)) for i, live in zip(rows, lives, strict=True)]
         self.rounds.begin(
             rows, orders, [r.observations for r in results], [r.infos for r in results], [r.state for r in results]
         )
-        if self._teams:  # the others act on the env's results: keep them until the real step
-            for i, result in zip(rows, results, strict=True):
-                self._latest[i] = result
         return [
             {"acting_agent": order[0], "pettingzoo_infos": copied(r.infos)}
             for order, r in zip(orders, results, strict=True)
@@ -230,38 +217,24 @@ class RoundEngine:
         With worker processes, the copies whose results are in are processed while the others
         still step.
         """
-        packed = None if self._teams else self.rounds.packed_joint_actions(ending)
+        packed = self.rounds.packed_joint_actions(ending) if self._pack else None
         joints = JointActions.from_packed(*packed) if packed is not None else JointActions(
             self.rounds.joint_actions(ending)
         )  # fmt: skip
-        if self._teams:  # the learners' joint actions, and the others' for the same real step
-            for joint, i in zip(joints, ending, strict=True):
-                latest = self._latest[i]
-                joint.update(other_actions(self.options, self.spec.action_spaces.__getitem__, latest.agents,
-                                           latest.observations, latest.infos, self._others[i]))  # fmt: skip
-        parts = self.batch.step_parts(ending, joints, self.encoder.includes_state)
-        try:
-            for positions, results in parts:
-                self._end_rounds([ending[p] for p in positions], [joints[p] for p in positions], results, outcome)
-        finally:
-            close = getattr(parts, "close", None)
-            if close is not None:
-                close()
+        for positions, steps in self.stepper.step_parts(ending, joints):
+            self._end_rounds([ending[p] for p in positions], [joints[p] for p in positions], steps, outcome)
 
     def _end_rounds(
-        self, copies: list[int], joints: list[dict[str, Any]], results: list[StepResult], outcome: StepOutcome
+        self, copies: list[int], joints: list[dict[str, Any]], steps: list[RealStep], outcome: StepOutcome
     ) -> None:
         """The round end of ``copies``: team reward, infos, and the next round or the episode's end."""
-        enc, rounds, options = self.encoder, self.rounds, self.options
-        rows: Any = slice(None) if len(copies) == self.num_envs else np.asarray(copies, dtype=np.int64)
-        self.real_steps[rows] += 1
+        enc, options = self.encoder, self.options
         continuing: list[int] = []
         orders: list[list[str]] = []
-        following: list[StepResult] = []
-        for i, joint, result, real_step in zip(copies, joints, results, self.real_steps[rows].tolist(), strict=True):
-            live = live_agents(enc.agents, result.agents, result.terminations, result.truncations)
-            self.contract.check(result.agents, result.observations, live, real_step, i, result.rewards)
-            outcome.rewards[i] = options.checked_team_reward(learner_rewards(options, result.rewards), real_step)
+        following: list[Any] = []
+        for i, joint, step in zip(copies, joints, steps, strict=True):
+            result = step.result
+            outcome.rewards[i] = step.team_reward
             info = outcome.infos[i] = {
                 "round_end": True,
                 "joint_action": joint,
@@ -271,29 +244,24 @@ class RoundEngine:
             }
             if self._time_limit_info:
                 info["TimeLimit.truncated"] = False
-            if live:
+            if step.live:
                 continuing.append(i)
-                orders.append(options.draw_order(live, self.rng(i)))
+                orders.append(options.draw_order(step.live, self.order_rng(i)))
                 following.append(result)
                 continue
-            # Episode over. "terminated" only if every agent that ended now was terminated; an
-            # episode cut short by a time limit is "truncated", so SB3 bootstraps its value.
-            ended = rounds.orders[i]
             outcome.ended.append(i)
-            outcome.terminated[i] = ended_by_termination(ended, result.terminations)
-            outcome.final_observations[i] = final_observation(enc, ended[0], result.observations, result.state)
+            outcome.terminated[i] = step.terminated
+            first = self.rounds.orders[i][0]  # the first of the last round
+            outcome.final_observations[i] = final_observation(enc, first, result.observations, result.state)
             info["acting_agent"] = None
         if continuing:
-            rounds.begin(
+            self.rounds.begin(
                 continuing,
                 orders,
                 [r.observations for r in following],
                 [r.infos for r in following],
                 [r.state for r in following],
             )
-            if self._teams:
-                for i, result in zip(continuing, following, strict=True):
-                    self._latest[i] = result
             for i, order in zip(continuing, orders, strict=True):
                 outcome.infos[i]["acting_agent"] = order[0]
 

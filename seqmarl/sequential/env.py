@@ -100,12 +100,21 @@ class SequentialEnv(TransformationAttributes, gym.Env):
     @property
     def acting_agent(self) -> str | None:
         """The agent whose action the next ``step()`` sets (``None`` once the episode is over)."""
-        return self._engine.rounds.acting_agents()[0] if self._running else None
+        return self._engine.acting_agents()[0] if self._running else None
+
+    @property
+    def np_random(self) -> np.random.Generator:
+        """The generator of the random acting orders (``order="random"``): the env's randomness,
+        seeded by ``reset(seed=...)`` as gymnasium seeds ``np_random``."""
+        return self._engine.order_rng(0)
+
+    @np_random.setter
+    def np_random(self, value: np.random.Generator) -> None:
+        self._engine.set_order_rng(0, value)
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
-        super().reset(seed=seed)  # seeds self.np_random, which draws random orders
-        self._engine.rngs[0] = self.np_random
+        super().reset(seed=seed)  # gymnasium's bookkeeping (np_random_seed); the engine seeds the orders
         self._running = False
         info = self._engine.reset([0], [seed], [options])[0]
         self._running = True
@@ -133,7 +142,7 @@ class SequentialEnv(TransformationAttributes, gym.Env):
         """
         if not self._running:
             return np.ones(self.encoder.action_encoding_dim, dtype=bool)
-        return self._engine.rounds.action_masks()[0]
+        return self._engine.action_masks()[0]
 
     def render(self) -> Any:
         return self.parallel_env.render()

@@ -94,9 +94,9 @@ class SequentialOptions:
         others' own observations and infos.
     :param agent_id: show the acting agent's one-hot id. ``False`` leaves it out where the own
         observation already says who acts and the agents are alike (LBF's observations list the
-        observer first): one shared function for every agent instead of one per id (on LBF 2p
-        SuperSuit's shared-policy PPO scores 0.585 with the id appended, 0.753 without:
-        benchmarks/suite.py, ``shared-id``).
+        observer first): one shared function for every agent instead of one per id (what the id
+        costs SuperSuit's shared-policy PPO on LBF 2p: docs/guide/concepts.rst, "Individual credit",
+        ``benchmarks/results/suite_lbf-2p_49k.md``, ``shared-id``).
     """
 
     order: Order = "fixed"

@@ -14,7 +14,6 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from gymnasium.utils import seeding
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
@@ -32,7 +31,7 @@ from seqmarl.sequential.workers import SubprocEnvBatch
 
 #: ``get_attr`` names answered by the vec env itself (as ``SequentialEnv`` would), not the PettingZoo env.
 _WRAPPER_ATTRIBUTES = frozenset(
-    {"encoder", "options", "n_agents", "order", "team_reward", "observation_space", "action_space", "real_steps",
+    {"encoder", "options", "n_agents", "observation_space", "action_space", "real_steps",
      "acting_agent", "render_mode", "metadata", "action_masks"}
 )  # fmt: skip
 
@@ -114,10 +113,7 @@ class SequentialVecEnv(TransformationAttributes, VecEnv):
     # ------------------------------------------------------------------ VecEnv API
     def reset(self) -> VecEnvObs:
         indices = list(range(self.num_envs))
-        seeds = list(self._seeds)
-        for i, seed in enumerate(seeds):
-            if seed is not None:
-                self._engine.rngs[i] = seeding.np_random(seed)[0]
+        seeds = list(self._seeds)  # a seeded reset also seeds the copy's acting orders (the engine's rule)
         options = [opts if opts else None for opts in self._options]
         self.reset_infos = self._engine.reset(indices, seeds, options)
         self._reset_seeds()
@@ -158,7 +154,7 @@ class SequentialVecEnv(TransformationAttributes, VecEnv):
 
     def action_masks(self) -> np.ndarray:
         """Valid actions of every copy's acting agent, shape ``(num_envs, n_actions)`` (MaskablePPO's format)."""
-        return self._engine.rounds.action_masks()
+        return self._engine.action_masks()
 
     def close(self) -> None:
         self.batch.close()
@@ -196,7 +192,7 @@ class SequentialVecEnv(TransformationAttributes, VecEnv):
         if name == "real_steps":
             return int(self._engine.real_steps[i])
         if name == "acting_agent":
-            return self._engine.rounds.acting_agents(np.array([i]))[0] if self._started else None
+            return self._engine.acting_agents([i])[0] if self._started else None
         if name == "render_mode":
             return self._spec.render_mode
         if name == "metadata":
@@ -214,7 +210,6 @@ def make_sequential_vec_env(
     options: SequentialOptions | dict[str, Any] | None = None,
     vec_env_kwargs: dict[str, Any] | None = None,
     monitor_dir: str | None = None,
-    wrapper_kwargs: dict[str, Any] | None = None,
     check_env_contract: ContractLevel = "cheap",
 ) -> VecEnv:
     """``n_envs`` copies of ``SequentialEnv(env_fn())`` in an SB3 VecEnv, like SB3's ``make_vec_env``.
@@ -239,7 +234,6 @@ def make_sequential_vec_env(
     :param monitor_dir: where SB3's monitors write their CSV files (``None``: not written):
         ``monitor.csv`` (``VecMonitor``) or ``<rank>.monitor.csv`` (``Monitor`` per copy), both
         read by SB3's ``load_results``.
-    :param wrapper_kwargs: the options as a dict (the former name of ``options``).
     :param check_env_contract: how strictly the envs' results are checked (as in :class:`~seqmarl.SequentialEnv`).
     :return: the VecEnv.
     """
@@ -250,9 +244,7 @@ def make_sequential_vec_env(
         )
     n_envs = checks.count("n_envs", n_envs)
     seed = checks.seed("seed", seed)
-    if options is not None and wrapper_kwargs is not None:
-        raise ValueError("Pass the sequential options once: `options=` or `wrapper_kwargs=`, not both.")
-    resolved = SequentialOptions.build(options if options is not None else wrapper_kwargs)
+    resolved = SequentialOptions.build(options)
     if monitor_dir is not None:
         os.makedirs(monitor_dir, exist_ok=True)
     if vec_env_cls is None or (isinstance(vec_env_cls, type) and issubclass(vec_env_cls, SequentialVecEnv)):

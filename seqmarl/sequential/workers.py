@@ -84,8 +84,8 @@ def receive(remote: Connection, spin_s: float) -> Any:
     """``remote.recv()``, after busy-polling the pipe for up to ``spin_s`` seconds.
 
     A process blocked in ``recv`` sleeps, and waking it (and its idle CPU) takes time; where
-    that costs more than the work between messages (measured 0.24-0.57 ms per hop on 2 KVM
-    vCPUs, for ~2-3 ms of env steps), polling keeps the answer's latency at the pipe's own.
+    that costs more than the work between messages (as on 2 KVM vCPUs: benchmarks/README.md,
+    "Throughput"), polling keeps the answer's latency at the pipe's own.
     """
     if spin_s > 0.0:
         deadline = time.perf_counter() + spin_s

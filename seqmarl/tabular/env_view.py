@@ -18,9 +18,10 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from seqmarl import checks
+from seqmarl.sequential.backends import LocalEnvBatch
 from seqmarl.sequential.options import SequentialOptions, TeamReward
 from seqmarl.sequential.parallel import as_parallel_env, spec_of
-from seqmarl.sequential.round import live_agents
+from seqmarl.sequential.real_step import RealStepper
 
 __all__ = [
     "EnvFn",
@@ -121,13 +122,9 @@ class TabularEnv:
             self.action_counts[agent] = int(space.n)
         # SequentialOptions validates the rule and refuses non-finite rewards: one definition of it.
         self.options = SequentialOptions(team_reward=team_reward)
+        # the real step of training and evaluation (team reward, who is live), over this one env
+        self._stepper = RealStepper(LocalEnvBatch.of(self.env), self.options, self.possible_agents)
         self._joint_actions: dict[tuple[str, ...], list[JointAction]] = {}
-
-    def live(
-        self, terminations: Mapping[str, Any] | None = None, truncations: Mapping[str, Any] | None = None
-    ) -> list[str]:
-        """The agents that act next, in ``possible_agents`` order (as :func:`seqmarl.sequential.round.live_agents`)."""
-        return live_agents(self.possible_agents, self.env.agents, terminations, truncations)
 
     @staticmethod
     def key(observations: Mapping[str, Any], live: Sequence[str]) -> StateKey:
@@ -156,26 +153,24 @@ class TabularEnv:
             self._joint_actions[live] = list(itertools.product(*(self.actions(a) for a in live)))
         return self._joint_actions[live]
 
-    def step(self, live: Sequence[str], joint: JointAction, real_step: int) -> tuple[dict[str, Any], float, list[str]]:
+    def step(self, live: Sequence[str], joint: JointAction) -> tuple[dict[str, Any], float, list[str]]:
         """Play one real step.
 
         :param live: the acting agents.
         :param joint: one action per live agent.
-        :param real_step: the step's number in its episode (for error messages).
         :return: ``(observations, team reward, live agents after the step)``; no live agents:
             the episode is over.
         """
-        observations, rewards, terminations, truncations, _ = self.env.step(dict(zip(live, joint, strict=True)))
-        reward = self.options.checked_team_reward(rewards, real_step)
-        return observations, reward, self.live(terminations, truncations)
+        step = self._stepper.step([0], [dict(zip(live, joint, strict=True))])[0]
+        return step.result.observations, step.team_reward, step.live  # type: ignore[return-value]
 
     def reset(self, seed: int | None) -> tuple[dict[str, Any], list[str]]:
-        """:return: ``(observations, live agents)`` of a new episode (``seed=None``: unseeded)."""
-        observations, _ = self.env.reset(seed=seed)
-        live = self.live()
-        if not live:
-            raise ValueError(f"{type(self.env).__name__}.reset() left no live agents (env.agents is empty).")
-        return observations, live
+        """:return: ``(observations, live agents)`` of a new episode (``seed=None``: unseeded).
+
+        :raises ValueError: when the env has no live agent after ``reset()``.
+        """
+        results, lives = self._stepper.reset([0], [seed])
+        return results[0].observations, lives[0]  # type: ignore[return-value]
 
 
 def new_view(env_fn: EnvFn, team_reward: TeamReward) -> TabularEnv:

@@ -15,11 +15,12 @@ the optimum, and the result says after how many real steps it first reached it.
 
 from __future__ import annotations
 
+import inspect
 import math
 import random
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any, Literal, Protocol
+from typing import Any, Concatenate, Literal, ParamSpec, Protocol
 
 from seqmarl import checks
 from seqmarl.evaluation import MAX_EPISODE_STEPS, EpisodeLimitError, ExactlyScorable
@@ -49,6 +50,7 @@ __all__ = [
 ]
 
 Evaluation = Literal["auto", "exact", "episodes"]
+_P = ParamSpec("_P")
 
 
 class _Table(Protocol):
@@ -191,30 +193,37 @@ class _Evaluator:
                     "the tabular learners need episodes that end (give the env a time limit)."
                 )
             actions = policy(observations, live)
-            observations, reward, live = self.view.step(list(actions), tuple(actions.values()), step)
+            observations, reward, live = self.view.step(list(actions), tuple(actions.values()))
             total += discount * reward
             discount *= self.gamma
         return total
 
 
+_TableFactory = Callable[[TabularEnv, float, float, float, float, Exploration], _Table]
+"""``make_table(view, epsilon, learning_rate, gamma, q_init, exploration)``: one learner's Q-table."""
+
+
 def _train(
     learner: str,
-    make_table: Callable[[TabularEnv, float, float, float, float], _Table],
+    make_table: _TableFactory,
+    /,
     env_fn: EnvFn,
-    seed: int,
-    budget: int,
-    epsilon: float,
-    learning_rate: float,
-    gamma: float,
-    team_reward: TeamReward,
-    q_init: float,
-    eval_every: int,
-    eval_seeds: Sequence[int] | None,
-    evaluation: Evaluation,
-    stop_at_optimum: bool,
-    optimum: float | None,
-    max_nodes: int,
+    seed: int = 0,
+    budget: int = 10_000,
+    epsilon: float = 0.1,
+    learning_rate: float = 0.1,
+    gamma: float = 1.0,
+    team_reward: TeamReward = "mean",
+    q_init: float = 0.0,
+    eval_every: int = 100,
+    eval_seeds: Sequence[int] | None = None,
+    evaluation: Evaluation = "auto",
+    stop_at_optimum: bool = False,
+    optimum: float | None = None,
+    max_nodes: int = DEFAULT_MAX_NODES,
+    exploration: Exploration = "round",
 ) -> LearningResult:
+    # The one signature of the three learners (see _learner): its parameters after the first two.
     seed = check_seed(seed)
     budget = checks.count("budget", budget)
     eval_every = checks.count("eval_every", eval_every)
@@ -228,25 +237,24 @@ def _train(
 
     view = new_view(env_fn, team_reward)
     evaluator = _Evaluator(env_fn, evaluation, seeds, gamma, team_reward, max_nodes, optimum)
-    table = make_table(view, epsilon, learning_rate, gamma, q_init)
+    table = make_table(view, epsilon, learning_rate, gamma, q_init, exploration)
     policy = GreedyPolicy(view, table)
     rng = random.Random(seed)
     history: list[tuple[int, float]] = []
     first: int | None = None
     steps = episodes = 0
     observations, live = view.reset(seed)
-    key, t = view.key(observations, live), 0
+    key = view.key(observations, live)
     while steps < budget:
         joint = table.begin_round(key, rng)
-        t += 1
-        observations, reward, live = view.step(key[0], joint, t)
+        observations, reward, live = view.step(key[0], joint)
         next_key = view.key(observations, live) if live else None
         table.end_round(reward, next_key)
         steps += 1
         if next_key is None:
             episodes += 1
             observations, live = view.reset(None)  # the env's generator goes on: a new episode
-            next_key, t = view.key(observations, live), 0
+            next_key = view.key(observations, live)
         key = next_key
         if steps % eval_every == 0 or steps == budget:
             score = evaluator.score(policy)
@@ -290,75 +298,57 @@ _COMMON_PARAMS = """
 """
 
 
-def q_learning(
-    env_fn: EnvFn,
-    seed: int = 0,
-    budget: int = 10_000,
-    epsilon: float = 0.1,
-    learning_rate: float = 0.1,
-    gamma: float = 1.0,
-    team_reward: TeamReward = "mean",
-    q_init: float = 0.0,
-    eval_every: int = 100,
-    eval_seeds: Sequence[int] | None = None,
-    evaluation: Evaluation = "auto",
-    stop_at_optimum: bool = False,
-    optimum: float | None = None,
-    max_nodes: int = DEFAULT_MAX_NODES,
-) -> LearningResult:
-    def table(view: TabularEnv, eps: float, lr: float, g: float, q0: float) -> _Table:
-        return JointQTable(view, eps, lr, g, q0)
+def _learner(
+    train: Callable[Concatenate[str, _TableFactory, _P], LearningResult],
+    name: str,
+    learner: str,
+    make_table: _TableFactory,
+    doc: str,
+) -> Callable[_P, LearningResult]:
+    """The public learner ``name(env_fn, seed=0, ...)``: ``train`` (:func:`_train`) with its learner and Q-table.
 
-    return _train("joint", table, env_fn, seed, budget, epsilon, learning_rate, gamma, team_reward, q_init,
-                  eval_every, eval_seeds, evaluation, stop_at_optimum, optimum, max_nodes)  # fmt: skip
+    One function trains, so the three learners take the same arguments with the same defaults;
+    each is a plain function with its own name, docstring and signature: ``help``, Sphinx and
+    ``inspect.signature`` read ``train``'s parameters after the first two, type checkers the same
+    through the ``ParamSpec``.
+    """
 
+    signature = inspect.signature(train)
+    public = signature.replace(parameters=list(signature.parameters.values())[2:])
 
-def transformed_q_learning(
-    env_fn: EnvFn,
-    seed: int = 0,
-    budget: int = 10_000,
-    epsilon: float = 0.1,
-    learning_rate: float = 0.1,
-    gamma: float = 1.0,
-    team_reward: TeamReward = "mean",
-    q_init: float = 0.0,
-    eval_every: int = 100,
-    eval_seeds: Sequence[int] | None = None,
-    evaluation: Evaluation = "auto",
-    stop_at_optimum: bool = False,
-    optimum: float | None = None,
-    max_nodes: int = DEFAULT_MAX_NODES,
-    exploration: Exploration = "round",
-) -> LearningResult:
-    def table(view: TabularEnv, eps: float, lr: float, g: float, q0: float) -> _Table:
-        return SequentialQTable(view, eps, lr, g, q0, deterministic_backup=False, exploration=exploration)
+    def run(*args: _P.args, **kwargs: _P.kwargs) -> LearningResult:
+        try:  # a wrong argument is named with the function the user called
+            public.bind(*args, **kwargs)
+        except TypeError as exc:
+            raise TypeError(f"{name}() {exc}") from None
+        return train(learner, make_table, *args, **kwargs)
 
-    return _train("transformed", table, env_fn, seed, budget, epsilon, learning_rate, gamma, team_reward, q_init,
-                  eval_every, eval_seeds, evaluation, stop_at_optimum, optimum, max_nodes)  # fmt: skip
+    run.__name__ = run.__qualname__ = name
+    run.__doc__ = doc
+    vars(run).update(
+        __signature__=public,
+        __wrapped__=train,  # its source: Sphinx shows the defaults as written (DEFAULT_MAX_NODES)
+    )
+    return run
 
 
-def qldt(
-    env_fn: EnvFn,
-    seed: int = 0,
-    budget: int = 10_000,
-    epsilon: float = 0.1,
-    learning_rate: float = 0.1,
-    gamma: float = 1.0,
-    team_reward: TeamReward = "mean",
-    q_init: float = 0.0,
-    eval_every: int = 100,
-    eval_seeds: Sequence[int] | None = None,
-    evaluation: Evaluation = "auto",
-    stop_at_optimum: bool = False,
-    optimum: float | None = None,
-    max_nodes: int = DEFAULT_MAX_NODES,
-    exploration: Exploration = "round",
-) -> LearningResult:
-    def table(view: TabularEnv, eps: float, lr: float, g: float, q0: float) -> _Table:
-        return SequentialQTable(view, eps, lr, g, q0, deterministic_backup=True, exploration=exploration)
+def _joint_table(
+    view: TabularEnv, epsilon: float, learning_rate: float, gamma: float, q_init: float, exploration: Exploration
+) -> _Table:
+    if exploration != "round":
+        raise ValueError(
+            f"exploration must be 'round' for q_learning (the joint MDP has no sub-steps), got {exploration!r}."
+        )
+    return JointQTable(view, epsilon, learning_rate, gamma, q_init)
 
-    return _train("qldt", table, env_fn, seed, budget, epsilon, learning_rate, gamma, team_reward, q_init,
-                  eval_every, eval_seeds, evaluation, stop_at_optimum, optimum, max_nodes)  # fmt: skip
+
+def _sequential_table(deterministic_backup: bool) -> _TableFactory:
+    def make_table(
+        view: TabularEnv, epsilon: float, learning_rate: float, gamma: float, q_init: float, exploration: Exploration
+    ) -> _Table:
+        return SequentialQTable(view, epsilon, learning_rate, gamma, q_init, deterministic_backup, exploration)
+
+    return make_table
 
 
 _EXPLORATION_PARAM = """    :param exploration: ``"round"`` (default): with probability ``epsilon`` a whole round is
@@ -367,15 +357,26 @@ _EXPLORATION_PARAM = """    :param exploration: ``"round"`` (default): with prob
         the transformed MDP).
 """
 
-q_learning.__doc__ = (
+q_learning = _learner(
+    _train,
+    "q_learning",
+    "joint",
+    _joint_table,
     """Q-learning on the joint MDP: one Q entry per (observations, joint action), epsilon-greedy over joint actions.
 
     The joint action space is the product of the live agents' actions, so the table grows like
     ``|A|^n``; this is the baseline the transformed learners are compared with.
 """
     + _COMMON_PARAMS
+    + """    :param exploration: ``"round"`` (default, the only one here): with probability ``epsilon`` the
+        joint action is random; taken so that the three learners take the same arguments.
+""",
 )
-transformed_q_learning.__doc__ = (
+transformed_q_learning = _learner(
+    _train,
+    "transformed_q_learning",
+    "transformed",
+    _sequential_table(deterministic_backup=False),
     """Q-learning on the sequentially transformed MDP: the agents act one after another.
 
     The state of sub-step ``k`` is ``(observations, k, actions of agents 0..k-1)``; the
@@ -386,9 +387,13 @@ transformed_q_learning.__doc__ = (
     Appendix A.4 warns about.
 """
     + _COMMON_PARAMS
-    + _EXPLORATION_PARAM
+    + _EXPLORATION_PARAM,
 )
-qldt.__doc__ = (
+qldt = _learner(
+    _train,
+    "qldt",
+    "qldt",
+    _sequential_table(deterministic_backup=True),
     """QLDT (the paper's Algorithm 2) on the transformed MDP: deterministic transitions are backed up directly.
 
     As :func:`transformed_q_learning`, except that an intermediate sub-step's transition is known
@@ -402,7 +407,7 @@ qldt.__doc__ = (
     ``gamma < 1``, up to the rounding of ``gamma ** (1 / n)``), as the tests check.
 """
     + _COMMON_PARAMS
-    + _EXPLORATION_PARAM
+    + _EXPLORATION_PARAM,
 )
 
 #: the learners by the names :attr:`LearningResult.learner` gives them

@@ -137,7 +137,7 @@ class _Search:
         children: list[tuple[JointAction, float, Node | None]] = []
         for joint in self.view.joint_actions(live):
             self._replay(prefix, node)
-            observations, reward, next_live = self.view.step(live, joint, len(prefix) + 1)
+            observations, reward, next_live = self.view.step(live, joint)
             child = (len(prefix) + 1, self.view.key(observations, next_live)) if next_live else None
             children.append((joint, reward, child))
         return _Frame(prefix, node, children)
@@ -145,8 +145,8 @@ class _Search:
     def _replay(self, prefix: tuple[JointAction, ...], node: Node) -> None:
         """Bring the env to ``node`` by replaying ``prefix`` from ``reset(seed)``; check it got there."""
         observations, live = self.view.reset(self.seed)
-        for step, joint in enumerate(prefix, start=1):
-            observations, _, live = self.view.step(live, joint, step)
+        for joint in prefix:
+            observations, _, live = self.view.step(live, joint)
             if not live:
                 break
         if not live or self.view.key(observations, live) != node[1]:

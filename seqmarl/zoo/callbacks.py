@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any, cast
 
@@ -68,6 +68,15 @@ class EvalSchedule:
         return True
 
 
+def _first_optimal(history: Iterable[tuple[int, float]], optimum: float | None) -> int | None:
+    """The real steps of the first ``(real_steps, score)`` of ``history`` that scored ``optimum`` (else ``None``)."""
+    if optimum is not None:
+        for steps, value in history:
+            if np.isclose(value, optimum):
+                return steps
+    return None
+
+
 class MatrixScoreCallback(BaseCallback):
     """Scores the greedy joint policy exactly during training, on an env that can (a matrix game).
 
@@ -110,10 +119,7 @@ class MatrixScoreCallback(BaseCallback):
     @property
     def first_optimal_step(self) -> int | None:
         """Real env steps at the first score that reached the optimum (``None``: never)."""
-        for steps, value in self.history:
-            if np.isclose(value, self.optimum):
-                return steps
-        return None
+        return _first_optimal(self.history, self.optimum)
 
     def _on_training_start(self) -> None:
         self._schedule.start(real_env_steps(self))
@@ -249,10 +255,7 @@ class TeamEvalCallback(BaseCallback):
     @property
     def first_optimal_real_step(self) -> int | None:
         """Real env steps at the first evaluation that reached the exact optimum (else ``None``)."""
-        for steps, value in zip(self.real_steps, self.matrix_scores, strict=False):
-            if self.optimum is not None and np.isclose(value, self.optimum):
-                return steps
-        return None
+        return _first_optimal(zip(self.real_steps, self.matrix_scores, strict=False), self.optimum)
 
     def _on_training_start(self) -> None:
         self._schedule.start(real_env_steps(self))

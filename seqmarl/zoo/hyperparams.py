@@ -174,7 +174,7 @@ def _distill_settings(settings: Any) -> dict[str, Any]:
         raise ValueError(
             f"`distill` is a mapping of seqmarl.distill() arguments (e.g. {{n_samples: 20000}}), got {settings!r}."
         )
-    accepted = set(inspect.signature(distill).parameters) - {"model", "env_fn", "options", "wrapper_kwargs"}
+    accepted = set(inspect.signature(distill).parameters) - {"model", "env_fn", "options"}
     unknown = sorted(set(settings) - accepted)
     if unknown:
         raise ValueError(f"`distill` does not take {unknown}; seqmarl.distill() takes {sorted(accepted)}.")
@@ -353,7 +353,7 @@ def inject_layout(model_kwargs: dict[str, Any], encoder: Any) -> dict[str, Any]:
 
     YAML cannot hold the layout (it is built from the env), so configs name only the extractor
     class; this fills in ``features_extractor_kwargs["layout"]`` (the encoder's
-    ``observation_layout.to_dict()``), or ``["encoder"]`` for extractors that take only that.
+    ``observation_layout.to_dict()``) for extractors that take a ``layout``.
 
     :param encoder: the env's :class:`~seqmarl.SequentialEncoder`.
     :return: a copy of ``model_kwargs``.
@@ -365,13 +365,9 @@ def inject_layout(model_kwargs: dict[str, Any], encoder: Any) -> dict[str, Any]:
         return kwargs
     parameters = inspect.signature(extractor.__init__).parameters
     extractor_kwargs = dict(policy_kwargs.get("features_extractor_kwargs") or {})
-    if "layout" in parameters:
-        if "encoder" not in extractor_kwargs:
-            extractor_kwargs.setdefault("layout", encoder.observation_layout.to_dict())
-    elif "encoder" in parameters:
-        extractor_kwargs.setdefault("encoder", encoder)
-    else:
+    if "layout" not in parameters:
         return kwargs
+    extractor_kwargs.setdefault("layout", encoder.observation_layout.to_dict())
     policy_kwargs["features_extractor_kwargs"] = extractor_kwargs
     kwargs["policy_kwargs"] = policy_kwargs
     return kwargs

@@ -40,9 +40,8 @@ from optuna.storages.journal import JournalFileBackend
 from optuna.study import MaxTrialsCallback
 from optuna.trial import TrialState
 
-from seqmarl.sequential.teams import learner_agents
 from seqmarl.zoo.callbacks import TeamEvalCallback
-from seqmarl.zoo.experiment import UsageError, make_env, resolve_config, run_training
+from seqmarl.zoo.experiment import Experiment, TrainingFlags, UsageError, make_env, run_training
 from seqmarl.zoo.hyperparams import load_entry_or_default, with_overrides
 from seqmarl.zoo.run_folder import safe_env_name
 from seqmarl.zoo.samplers import HYPERPARAMS_SAMPLER
@@ -236,24 +235,18 @@ class SearchSettings:
 
 def objective_fn(settings: SearchSettings) -> Any:
     """The optuna objective: train with the trial's settings, return the last evaluation's score."""
-    config, _ = resolve_config(
+    experiment = Experiment.resolve(
         settings.algo, settings.env_id, settings.overrides, settings.env_kwargs, settings.config_dir
     )
-    # the agents that take turns (a team's learners): n_timesteps counts their sub-steps
-    n_agents = len(learner_agents(make_env(settings.env_id, settings.env_kwargs).possible_agents, config.options))
+    config = experiment.config
+    n_agents = experiment.n_learners()  # the agents that take turns: n_timesteps counts their sub-steps
     n_timesteps = settings.n_timesteps or config.n_timesteps
     eval_freq = max(1, n_timesteps // n_agents // settings.n_evaluations)
     sampler = HYPERPARAMS_SAMPLER[settings.algo]
     entry_buffer = config.model_kwargs.get("rollout_buffer_class")  # a trial keeps it unless the space chooses one
-    n_actions = int(
-        getattr(
-            make_env(settings.env_id, settings.env_kwargs).action_space(
-                make_env(settings.env_id, settings.env_kwargs).possible_agents[0]
-            ),
-            "n",
-            0,
-        )
-    )
+    probe = make_env(experiment.env_id, experiment.env_kwargs)
+    n_actions = int(getattr(probe.action_space(probe.possible_agents[0]), "n", 0))
+    probe.close()
 
     def objective(trial: optuna.Trial) -> float:
         sampled = sampler(trial, n_actions, config.n_envs, {"n_agents": n_agents, "n_timesteps": n_timesteps,
@@ -263,21 +256,13 @@ def objective_fn(settings: SearchSettings) -> Any:
             hyperparams["callbacks"] = [*settings.overrides["callbacks"], *sampled["callbacks"]]
         trial.set_user_attr("hyperparams", hyperparams)
         try:
-            result = run_training(
-                settings.algo,
-                settings.env_id,
-                run=None,
-                seed=settings.seed,
-                overrides=hyperparams,
-                env_kwargs=settings.env_kwargs,
-                config_dir=settings.config_dir,
-                n_timesteps=n_timesteps,
-                eval_freq=eval_freq,
-                eval_episodes=settings.eval_episodes,
-                device=settings.device,
-                eval_callback_cls=TrialEvalCallback,
-                eval_callback_kwargs={"trial": trial, "deterministic": settings.eval_deterministic},
-            )
+            trial_experiment = Experiment.resolve(settings.algo, settings.env_id, hyperparams, settings.env_kwargs,
+                                                  settings.config_dir)  # fmt: skip
+            flags = TrainingFlags(seed=settings.seed, n_timesteps=n_timesteps, eval_freq=eval_freq,
+                                  eval_episodes=settings.eval_episodes, eval_deterministic=settings.eval_deterministic,
+                                  device=settings.device)  # fmt: skip
+            result = run_training(trial_experiment, None, flags, eval_callback_cls=TrialEvalCallback,
+                                  eval_callback_kwargs={"trial": trial})  # fmt: skip
         except UsageError as exc:
             # A sampled combination the algorithm refuses: not a result, not a crash of the study.
             trial.set_user_attr("pruned_because", str(exc))

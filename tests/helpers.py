@@ -1,14 +1,25 @@
-"""A configurable PettingZoo env for testing the wrapper's semantics one by one.
+"""The test suite's helpers, in one module that test modules import (they never import each other).
 
-It records every joint action it receives, so tests can check exactly what the wrapper sent.
+- :class:`ToyEnv`, a configurable PettingZoo env for testing the wrapper's semantics one by one (it
+  records every joint action it receives, so tests can check exactly what the wrapper sent), and
+  :data:`TOYS`, small envs that exercise one rule each;
+- callbacks, acting orders, team rewards and scripted teams given to the CLI by import path
+  (``tests.helpers:...``);
+- :func:`assert_same` / :func:`without_time`, comparisons of observations and infos across the
+  vectorised and the per-copy routes; :func:`is_png`;
+- the interrupt tests' signal senders (:func:`send`, :class:`SignalAtStep`, :class:`InterruptingToy`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import os
+import signal
+from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
+import pytest
 import torch as th
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
@@ -212,15 +223,98 @@ TOYS = {
 
 
 def reverse_order(live: list[str], rng: np.random.Generator) -> list[str]:
-    """An acting order by import path (``tests.toy_envs:reverse_order``): the live agents reversed."""
+    """An acting order by import path (``tests.helpers:reverse_order``): the live agents reversed."""
     return list(reversed(live))
 
 
 def max_reward(rewards: dict[str, float]) -> float:
-    """A team reward by import path (``tests.toy_envs:max_reward``)."""
+    """A team reward by import path (``tests.helpers:max_reward``)."""
     return max(rewards.values())
 
 
 def first_actions(observations: dict[str, Any], infos: dict[str, Any]) -> dict[str, Any]:
-    """A scripted team by import path (``tests.toy_envs:first_actions``): every agent plays action 0."""
+    """A scripted team by import path (``tests.helpers:first_actions``): every agent plays action 0."""
     return dict.fromkeys(observations, 0)
+
+
+def assert_same(a, b, where=""):
+    """Recursive equality for observations, infos (dicts, arrays, numbers)."""
+    if isinstance(a, Mapping):
+        assert isinstance(b, Mapping) and set(a) == set(b), f"{where}: keys {sorted(a)} != {sorted(b)}"
+        for key in a:
+            assert_same(a[key], b[key], f"{where}.{key}")
+    elif isinstance(a, np.ndarray | np.generic) or isinstance(b, np.ndarray | np.generic):
+        np.testing.assert_array_equal(a, b, err_msg=where)
+        assert np.asarray(a).dtype == np.asarray(b).dtype, (
+            f"{where}: dtype {np.asarray(a).dtype} != {np.asarray(b).dtype}"
+        )
+    elif isinstance(a, list | tuple):
+        assert len(a) == len(b), where
+        for k, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same(x, y, f"{where}[{k}]")
+    elif where.endswith(".episode.r"):  # see without_time; SB3's Monitor rounds to 6 decimals, VecMonitor does not
+        assert a == pytest.approx(b, rel=1e-5, abs=1e-6), f"{where}: {a!r} != {b!r}"
+    else:
+        assert a == b, f"{where}: {a!r} != {b!r}"
+
+
+def without_time(infos):
+    """Infos with the episode statistics made comparable across SB3's monitors.
+
+    ``Monitor`` sums a copy's rewards in float64, ``VecMonitor`` in float32: the team return is
+    compared with a relative tolerance of 1e-5, the length exactly; the wall time not at all.
+    """
+    out = []
+    for info in infos:
+        info = dict(info)
+        if "episode" in info:
+            episode = info["episode"]
+            info["episode"] = {"r": float(episode["r"]), "l": int(episode["l"])}
+        out.append(info)
+    return out
+
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def is_png(path: Path) -> bool:
+    return path.is_file() and path.stat().st_size > 1000 and path.read_bytes()[:8] == PNG_MAGIC
+
+
+def send(signals: int, signum: int = signal.SIGINT) -> None:
+    for _ in range(signals):
+        os.kill(os.getpid(), signum)
+
+
+class SignalAtStep(BaseCallback):
+    """Sends ``signals`` signals to this process at SB3 timestep ``timestep`` (during training)."""
+
+    def __init__(self, timestep: int, signals: int = 1, signum: int = int(signal.SIGINT), verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.timestep, self.signals, self.signum, self.sent = timestep, signals, signum, False
+
+    def _on_step(self) -> bool:
+        if not self.sent and self.num_timesteps >= self.timestep:
+            self.sent = True
+            send(self.signals, self.signum)
+        return True
+
+
+class InterruptingToy(ToyEnv):
+    """A toy env that signals this process during its second evaluation.
+
+    The evaluation env resets with seeds ``seed, seed + 1, ...`` at every evaluation; a training
+    copy resets with ``seed + rank`` once. So an instance that sees ``trigger`` twice is the
+    evaluation env, in its second evaluation.
+    """
+
+    def __init__(self, trigger: int = -1, signals: int = 1, **kwargs: Any) -> None:
+        super().__init__(n_agents=2, episode_length=2, **kwargs)
+        self.trigger, self.signals, self.seen = trigger, signals, 0
+
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        if seed == self.trigger:
+            self.seen += 1
+            if self.seen == 2:
+                send(self.signals)
+        return super().reset(seed=seed, options=options)
