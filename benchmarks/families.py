@@ -29,8 +29,7 @@ from typing import Any
 import numpy as np
 
 from seqmarl import SequentialEnv
-from seqmarl.envs.families import NATIVE_BATCHES, make_family_batch
-from seqmarl.zoo.experiment import build_model, build_vec_env, make_env, resolve_config
+from seqmarl.zoo.experiment import Experiment
 
 DEFAULT_IDS = [
     "mpe2/simple_spread_v3",
@@ -48,8 +47,8 @@ def algo_of(env_id: str) -> str:
     return "ppo_mask" if env_id.startswith("smax/") else "ppo"
 
 
-def random_rate(env_id: str, env_kwargs: dict[str, Any], config: Any, steps: int, repeats: int) -> dict[str, Any]:
-    env = SequentialEnv(make_env(env_id, env_kwargs, config.parallel_wrappers), config.options)
+def random_rate(experiment: Experiment, steps: int, repeats: int) -> dict[str, Any]:
+    env = SequentialEnv(experiment.make_env(), experiment.config.options)
     rng = np.random.default_rng(0)
     env.action_space.seed(0)
     discrete = hasattr(env.action_space, "n")
@@ -70,16 +69,9 @@ def random_rate(env_id: str, env_kwargs: dict[str, Any], config: Any, steps: int
     return {"random_sub_steps_per_s": statistics.median(rates), "random_runs": rates, "n_agents": env.n_agents}
 
 
-def ppo_rate(env_id: str, env_kwargs: dict[str, Any], config: Any, steps: int, repeats: int) -> dict[str, Any]:
-    native = None
-    if not config.parallel_wrappers and env_id.partition("/")[0] in NATIVE_BATCHES:
-
-        def native(num_envs: int, seed: int | None) -> Any:
-            return make_family_batch(env_id, num_envs, seed, **env_kwargs)
-
-    vec_env = build_vec_env(lambda: make_env(env_id, env_kwargs, config.parallel_wrappers), config, 0,
-                            native_batch=native)  # fmt: skip
-    model = build_model(config, vec_env, 0, "cpu", 0)
+def ppo_rate(experiment: Experiment, steps: int, repeats: int) -> dict[str, Any]:
+    vec_env = experiment.make_vec_env(0)  # natively batched families on their batch, as seqmarl train
+    model = experiment.make_model(vec_env, 0)
     rollout = int(model.n_steps) * vec_env.num_envs
     model.learn(rollout)  # warm-up
     rates = []
@@ -107,10 +99,10 @@ def main() -> None:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                config, env_kwargs = resolve_config(row["algo"], env_id, env_kwargs=ENV_KWARGS.get(env_id))
-                row["env_kwargs"] = env_kwargs
-                row.update(random_rate(env_id, env_kwargs, config, args.random_steps, args.repeats))
-                row.update(ppo_rate(env_id, env_kwargs, config, args.ppo_steps, args.repeats))
+                experiment = Experiment.resolve(row["algo"], env_id, env_kwargs=ENV_KWARGS.get(env_id))
+                row["env_kwargs"] = experiment.env_kwargs
+                row.update(random_rate(experiment, args.random_steps, args.repeats))
+                row.update(ppo_rate(experiment, args.ppo_steps, args.repeats))
         except ImportError as exc:
             row["skipped"] = str(exc)
         rows.append(row)

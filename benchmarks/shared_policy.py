@@ -12,7 +12,7 @@ one slot of an SB3 VecEnv; the policy acts for each agent from its own observati
   :class:`SeededSB3VecEnv` answers from each slot's last info (``info["action_mask"]``, the
   convention of seqmarl's adapters), all-valid where an agent gives none.
 
-Used by ``benchmarks/throughput.py`` (speed) and ``benchmarks/suite.py`` (learning).
+Used by ``benchmarks/throughput.py`` (speed) and the suite, ``benchmarks/suite/`` (learning).
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ script plays the suite's greedy evaluation (``smax/3m``, 20 episodes, episode ``
 - six *scripts*, one per priority order of the 3 enemies: every ally attacks the first enemy of
   the order that its action mask lets it shoot, else moves with action 1 (towards the enemy side);
 - floors: uniform random valid actions (3 generator seeds) and untrained T-PPO (3 model seeds);
-- the suite's trained policies, from a ``suite.py`` log folder: ``tppo`` and ``tppo-attention``
+- the suite's trained policies, from a ``python -m benchmarks.suite`` log folder: ``tppo`` and ``tppo-attention``
   (their ``model.zip``) and ``distilled`` (re-distilled from ``tppo``'s model with the suite's
   settings, which are seeded). For each: its greedy returns (also through ``evaluate_joint``, as
   the suite calls it), the share of its decisions that the best-matching script takes as well,
@@ -17,12 +17,13 @@ script plays the suite's greedy evaluation (``smax/3m``, 20 episodes, episode ``
   evaluation.
 
     XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1" OMP_NUM_THREADS=1 \\
-        python benchmarks/suite.py --tasks smax-3m --methods tppo tppo-attention distilled --seeds 0 1 2 \\
+        python -m benchmarks.suite --tasks smax-3m --methods tppo tppo-attention distilled --seeds 0 1 2 \\
         --log-folder logs/smax_probe
-    XLA_FLAGS=... OMP_NUM_THREADS=1 python benchmarks/smax_identical_returns.py --runs logs/smax_probe \\
+    XLA_FLAGS=... OMP_NUM_THREADS=1 python -m benchmarks.smax_identical_returns --runs logs/smax_probe \\
         --out benchmarks/results/smax_identical_returns.json
 
-Needs JaxMARL's environment (see README).
+Needs JaxMARL's environment (see README); run it from the repository root (it imports the suite's
+package, ``benchmarks.suite``).
 """
 
 from __future__ import annotations
@@ -45,14 +46,16 @@ from typing import Any, cast
 import numpy as np
 import torch as th
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import suite
-
+from benchmarks.suite.methods import zoo_method
+from benchmarks.suite.runs import Run
+from benchmarks.suite.tasks import EVAL_SEED, TASKS
+from benchmarks.suite.training import build_seqmarl, distill_settings
 from seqmarl import DecentralizedPolicy, distill, evaluate_joint
 from seqmarl.evaluation import WinRate, play_episodes
 from seqmarl.joint import JointPolicy
 from seqmarl.sequential.options import SequentialOptions
-from seqmarl.zoo.experiment import make_env, resolve_config
+from seqmarl.zoo.callbacks import EVALUATIONS_FILE
+from seqmarl.zoo.experiment import make_env
 
 TASK = "smax-3m"
 N_MOVES = 5  # SMAX: 4 moves and stop, then one attack per enemy
@@ -123,7 +126,7 @@ def student_act(student: DecentralizedPolicy, deterministic: bool, greedy_probs:
 def play(env: Any, act: Act, episodes: int) -> dict[str, Any]:
     wins = WinRate()
     options = SequentialOptions(team_reward="mean")
-    returns, lengths = play_episodes(env, env.possible_agents, act, options, episodes, suite.EVAL_SEED,
+    returns, lengths = play_episodes(env, env.possible_agents, act, options, episodes, EVAL_SEED,
                                      episode_end_callback=wins)  # fmt: skip
     return {"mean": float(np.mean(returns)), "win_rate": wins.rate, "returns": [float(r) for r in returns],
             "lengths": lengths}  # fmt: skip
@@ -147,43 +150,38 @@ def joint_agreement(steps: list[Any], act: Callable[[Any, Any, list[str]], dict[
 
 
 def distilled(root: Path, seed: int) -> DecentralizedPolicy:
-    """The suite's ``distilled`` student of ``seed`` (``suite.distill_tppo``'s settings, seeded: the same one)."""
-    config, env_kwargs = resolve_config("ppo_mask", suite.TASKS[TASK].env_id, None, suite.TASKS[TASK].env_kwargs,
-                                        suite.CONFIG)  # fmt: skip
-
-    def env_fn() -> Any:
-        return make_env(suite.TASKS[TASK].env_id, env_kwargs, config.parallel_wrappers)
-
-    teacher = suite.Run(root, TASK, suite.zoo_method(suite.TASKS[TASK]), seed).path / "model.zip"
-    settings = {"n_samples": 20_000, **config.distill, "seed": seed, "progress_bar": False}
-    return distill(JointPolicy.load(teacher, env=env_fn(), device="cpu"), env_fn, **settings)
+    """The suite's ``distilled`` student of ``seed`` (the suite's ``distill_tppo`` settings, seeded: the same one)."""
+    experiment, settings = distill_settings(TASKS[TASK], seed)
+    teacher = Run(root, TASK, zoo_method(TASKS[TASK]), seed).path / "model.zip"
+    return distill(JointPolicy.load(teacher, env=experiment.make_env(), device="cpu"), experiment.make_env, **settings)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--runs", type=Path, required=True, help="a suite.py --log-folder with smax-3m runs")
+    parser.add_argument("--runs", type=Path, required=True, help="a suite --log-folder with smax-3m runs")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/smax_identical_returns.json"))
     args = parser.parse_args()
     start = time.perf_counter()
     n = args.episodes
-    env = make_env(suite.TASKS[TASK].env_id, {}, [])
+    env = make_env(TASKS[TASK].env_id, {}, [])
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    meta = {"command": " ".join(["python", *sys.argv]), "commit": commit, "task": TASK, "episodes": n,
-            "eval_seed": suite.EVAL_SEED, "script_move_action": MOVE}  # fmt: skip
+    command = " ".join(["python", "-m", "benchmarks.smax_identical_returns", *sys.argv[1:]])
+    meta = {"command": command, "commit": commit, "task": TASK, "episodes": n, "eval_seed": EVAL_SEED,
+            "script_move_action": MOVE}  # fmt: skip
     out: dict[str, Any] = {"meta": meta}
 
     # the env: different starts, and the same episodes for the same actions
-    starts = [np.concatenate([np.ravel(o) for o in env.reset(seed=suite.EVAL_SEED + i)[0].values()]) for i in range(n)]
-    again = np.concatenate([np.ravel(o) for o in env.reset(seed=suite.EVAL_SEED)[0].values()])
+    starts = [np.concatenate([np.ravel(o) for o in env.reset(seed=EVAL_SEED + i)[0].values()]) for i in range(n)]
+    again = np.concatenate([np.ravel(o) for o in env.reset(seed=EVAL_SEED)[0].values()])
     scripts = {"".join(map(str, order)): play(env, script(order), n) for order in itertools.permutations(range(3))}
     replay = play(env, script((0, 1, 2)), n)
     out["env"] = {"distinct_starts": len({s.tobytes() for s in starts}),
                   "same_seed_same_start": bool(np.array_equal(again, starts[0])),
                   "replay_same_returns": replay["returns"] == scripts["012"]["returns"]}  # fmt: skip
     out["scripts"] = scripts
-    k = suite.TASKS[TASK].curve_episodes  # what a point of the suite's learning curve plays
+    k = TASKS[TASK].curve_episodes  # what a point of the suite's learning curve plays
     meta["curve_episodes"] = k
     out["scripts_curve_mean"] = {o: float(np.mean(row["returns"][:k])) for o, row in scripts.items()}
 
@@ -198,10 +196,10 @@ def main() -> None:
         floors[f"random_{seed}"] = play(env, random_act, n)
     with TemporaryDirectory() as tmp:
         for seed in args.seeds:
-            trainer = suite.build_seqmarl(suite.Run(Path(tmp), TASK, "tppo", seed))
-            returns, lengths, win_rate = trainer.evaluate(n, True)
-            floors[f"untrained_tppo_{seed}"] = {"mean": float(np.mean(returns)), "win_rate": win_rate,
-                                                "returns": returns, "lengths": lengths}  # fmt: skip
+            trainer = build_seqmarl(Run(Path(tmp), TASK, "tppo", seed))
+            untrained = trainer.evaluate(n, True)
+            floors[f"untrained_tppo_{seed}"] = {"mean": untrained.mean, "win_rate": untrained.win_rate,
+                                                "returns": untrained.returns, "lengths": untrained.lengths}  # fmt: skip
             trainer.vec_env.close()
     out["floors"] = floors
 
@@ -212,7 +210,7 @@ def main() -> None:
         recorded: dict[str, list[Any]] = {}
         acts: dict[str, Callable[[Any, Any, list[str]], dict[str, Any]]] = {}
         for method in ("tppo", "tppo-attention", "distilled"):
-            run = suite.Run(args.runs, TASK, method, seed)
+            run = Run(args.runs, TASK, method, seed)
             suite_result = json.loads((run.path / "result.json").read_text()) if run.done else {}
             probs: list[float] = []
             if method == "distilled":
@@ -220,19 +218,19 @@ def main() -> None:
                 recorder = Recorder(student_act(student, True, probs))
                 acts[method] = lambda o, i, live, p=student: p.predict({a: o[a] for a in live}, True, infos=i)
                 greedy = play(env, recorder, n)
-                th.manual_seed(suite.EVAL_SEED)
+                th.manual_seed(EVAL_SEED)
                 sampled = play(env, student_act(student, False, []), n)
                 extra: dict[str, Any] = {"distill_agreement": float(student.info.agreement)}
             else:
-                policy = JointPolicy.load(run.path / "model.zip", env=env, device="cpu", seed=suite.EVAL_SEED)
+                policy = JointPolicy.load(run.path / "model.zip", env=env, device="cpu", seed=EVAL_SEED)
                 recorder = Recorder(joint_act(policy, env, True, probs))
                 greedy = play(env, recorder, n)
                 acts[method] = lambda o, i, live, p=policy: p.predict(o, True, infos=i, agents=live)
-                fresh = JointPolicy.load(run.path / "model.zip", env=env, device="cpu", seed=suite.EVAL_SEED)
+                fresh = JointPolicy.load(run.path / "model.zip", env=env, device="cpu", seed=EVAL_SEED)
                 via_suite = cast(tuple[list[float], list[int]], evaluate_joint(
-                    fresh, env, n_eval_episodes=n, deterministic=True, seed=suite.EVAL_SEED,
+                    fresh, env, n_eval_episodes=n, deterministic=True, seed=EVAL_SEED,
                     return_episode_rewards=True))  # fmt: skip
-                th.manual_seed(suite.EVAL_SEED)
+                th.manual_seed(EVAL_SEED)
                 sampled = play(env, joint_act(policy, env, False, []), n)
                 extra = {"evaluate_joint_same_returns": [float(r) for r in via_suite[0]] == greedy["returns"],
                          "parameters": int(sum(p.numel() for p in policy.model.policy.parameters()))}  # fmt: skip
@@ -240,7 +238,7 @@ def main() -> None:
             recorded[method] = recorder.steps
             agreements = {o: script_agreement(recorder.steps, tuple(map(int, o))) for o in scripts}
             best = max(agreements, key=lambda o: agreements[o])
-            curve_file = run.path / suite.EVALUATIONS_FILE
+            curve_file = run.path / EVALUATIONS_FILE
             if curve_file.is_file() and method != "distilled":  # the suite's curve: 5-episode greedy means
                 curve = np.load(curve_file)
                 means = curve["results"].tolist()

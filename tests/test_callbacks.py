@@ -105,3 +105,94 @@ def test_eval_schedule_is_due_every_eval_freq_real_steps_from_the_start():
     never = EvalSchedule(eval_freq=0)
     never.start(0)
     assert not any(never.due(steps) for steps in range(100))
+
+
+def test_team_eval_callback_stops_training_at_a_budget_of_real_steps():
+    from seqmarl.zoo.callbacks import TeamEvalCallback
+
+    model = ppo(n_envs=2)  # matrix-table1: 2 agents, one-step episodes: 2 sub-steps per real step and copy
+    callback = TeamEvalCallback(lambda: make("matrix-table1"), eval_freq=20, n_eval_episodes=2, max_real_steps=40)
+    model.learn(10_000, callback=callback)
+    assert callback.real_steps_at_end == 40  # stopped at the first step that reached the budget
+    assert model.num_timesteps == 80
+    # the evaluation due at the stopping step is taken; the final model is that step's: no second one
+    assert callback.real_steps == [0, 20, 40]
+    assert list(callback.final_results) == ["greedy"]
+    assert callback.final_results["greedy"].returns == callback.results[-1]
+    assert callback.eval_wall_s > 0 and callback.final_eval_wall_s == 0
+    with pytest.raises(ValueError, match="max_real_steps"):
+        TeamEvalCallback(lambda: make("matrix-table1"), max_real_steps=0)
+
+
+def test_team_eval_callback_final_evaluation_of_its_own_in_both_modes(tmp_path):
+    import numpy as np
+    import torch as th
+
+    from seqmarl.evaluation import evaluate_joint
+    from seqmarl.zoo.callbacks import TeamEvalCallback
+    from seqmarl.zoo.plots import RunLog
+
+    model = ppo(n_envs=2, game="matrix-climbing")
+    callback = TeamEvalCallback(lambda: make("matrix-climbing"), eval_freq=32, n_eval_episodes=2, seed=3,
+                                deterministic=False, log_path=tmp_path / "ppo" / "climbing_1",
+                                final_eval_episodes=6, final_both_modes=True)  # fmt: skip
+    model.learn(128, callback=callback)
+    assert sorted(callback.final_results) == ["greedy", "stochastic"]
+    final = callback.final_results
+    # the final model: greedy, then sampled with torch seeded, as evaluate_joint plays them
+    game = make("matrix-climbing")
+    episodes = dict(n_eval_episodes=6, seed=3, return_episode_rewards=True)
+    greedy, _ = evaluate_joint(model, game, **episodes)
+    th.manual_seed(3)
+    sampled, _ = evaluate_joint(model, game, deterministic=False, **episodes)
+    assert sampled != greedy  # a model this young samples other actions than its greedy ones
+    assert final["greedy"].returns == greedy and final["stochastic"].returns == sampled
+    assert final["greedy"].win_rate is None  # a matrix game reports no outcome
+    # recorded as the last evaluation, in the callback's mode, even at the step of the latest one
+    assert callback.real_steps == [0, 32, 64, 64]  # 2 envs x 16 steps: 16 real steps per rollout
+    assert callback.results[-1] == sampled and [len(r) for r in callback.results] == [2, 2, 2, 6]
+    assert callback.final_eval_wall_s > 0
+    # evaluations of different sizes: one mean per evaluation, which seqmarl plot reads
+    saved = np.load(tmp_path / "ppo" / "climbing_1" / "evaluations.npz")
+    assert saved["results"].shape == saved["ep_lengths"].shape == (4,)
+    assert saved["results"][-1] == pytest.approx(np.mean(sampled))
+    run = RunLog.load(tmp_path / "ppo" / "climbing_1")
+    xs, ys = run.curve()
+    assert list(xs) == callback.real_steps and list(ys) == pytest.approx([np.mean(r) for r in callback.results])
+
+
+def test_team_eval_callback_with_an_evaluation_and_a_real_step_count_of_its_own(tmp_path):
+    from stable_baselines3 import PPO as SB3PPO
+
+    from seqmarl.zoo.callbacks import TeamEvalCallback
+
+    calls = []
+
+    def evaluate_fn(model, env, *, n_eval_episodes, deterministic, seed, max_episode_steps, episode_end_callback):
+        calls.append((n_eval_episodes, deterministic, seed))
+        for won in (True, False, False, True):  # the env reports an outcome: a win rate
+            episode_end_callback({"agent_0": {"battle_won": won}})
+        return [float(len(calls))] * n_eval_episodes, [1] * n_eval_episodes
+
+    model = ppo(n_envs=2)
+    callback = TeamEvalCallback(lambda: make("matrix-table1"), eval_freq=10, n_eval_episodes=3, seed=7,
+                                evaluate_fn=evaluate_fn, real_steps_fn=lambda cb: cb.num_timesteps // 4,
+                                max_real_steps=30, best_model_save_path=tmp_path)  # fmt: skip
+    model.learn(10_000, callback=callback)
+    assert callback.real_steps == [0, 10, 20, 30] and callback.real_steps_at_end == 30
+    assert model.num_timesteps == 120
+    assert calls == [(3, True, 7)] * 4
+    assert callback.win_rates == [0.5] * 4
+    assert callback.matrix_scores == [] and callback.best_score == 4.0  # no exact score: the mean return
+    assert isinstance(SB3PPO.load(tmp_path / "best_model.zip"), SB3PPO)  # the SB3 model's zip
+
+
+def test_team_eval_callback_order_seed_replays_the_random_orders():
+    from seqmarl.zoo.callbacks import TeamEvalCallback
+
+    options = {"order": "random"}
+    env = make_sequential_vec_env(lambda: make("matrix-table1"), n_envs=2, seed=0, options=options)
+    model = PPO("MlpPolicy", env, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    callback = TeamEvalCallback(lambda: make("matrix-table1"), n_eval_episodes=8, options=options, order_seed=1)
+    first = callback.play(model=model)
+    assert callback.play(model=model) == first  # a new generator of orders, seeded alike, each time

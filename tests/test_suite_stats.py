@@ -1,15 +1,11 @@
-"""The benchmark suite's statistics (benchmarks/suite_stats.py): rliable's estimates and the verdict rule."""
-
-import sys
-from pathlib import Path
+"""The benchmark suite's statistics (benchmarks/suite/stats.py): rliable's estimates and the verdict rule."""
 
 import numpy as np
 import pytest
 
 pytest.importorskip("rliable")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import suite_stats
-from suite_stats import (
+from benchmarks.suite import stats as suite_stats
+from benchmarks.suite.stats import (
     aggregate,
     normalised,
     plot_aggregate,

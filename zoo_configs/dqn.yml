@@ -27,7 +27,7 @@ matrix-multitask:
   exploration_fraction: 0.5
   exploration_final_eps: 0.02
 
-# The benchmark suite's Discrete tasks (benchmarks/suite.py): 8 copies, 2 gradient steps per
+# The benchmark suite's Discrete tasks (python -m benchmarks.suite): 8 copies, 2 gradient steps per
 # 8 sub-steps, a 100,000-sub-step replay buffer. Starting points, not tuned.
 mpe2/simple_spread_v3: &tdqn
   n_timesteps: 300000

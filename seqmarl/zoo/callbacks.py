@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, TypeVar, cast
 
 import numpy as np
+import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 
 from seqmarl import checks
-from seqmarl.evaluation import MAX_EPISODE_STEPS, ExactlyScorable, evaluate_joint, exact_score
+from seqmarl.evaluation import MAX_EPISODE_STEPS, ExactlyScorable, WinRate, evaluate_joint, exact_score
 from seqmarl.files import atomic_path
 from seqmarl.joint import JointPolicy
 from seqmarl.sequential.options import SequentialOptions
@@ -23,6 +26,50 @@ EpisodeResults = tuple[list[float], list[int]]
 """Per-episode team returns and lengths, as ``evaluate_joint(..., return_episode_rewards=True)`` gives."""
 
 Options = SequentialOptions | Mapping[str, Any] | None
+
+GREEDY, STOCHASTIC = "greedy", "stochastic"
+"""The names of the two evaluation modes: greedy and sampled actions (the keys of
+:attr:`TeamEvalCallback.final_results`)."""
+
+EvaluateFn = Callable[..., EpisodeResults]
+"""``evaluate_fn(model, env, *, n_eval_episodes, deterministic, seed, max_episode_steps,
+episode_end_callback) -> (returns, lengths)``: plays evaluation episodes of ``model`` in ``env``
+(:func:`~seqmarl.evaluate_joint`'s keywords; episode ``i`` reset with ``seed + i``)."""
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """The episodes of one evaluation.
+
+    :param returns: the team return of each episode.
+    :param lengths: the length of each episode in real env steps.
+    :param win_rate: won episodes over the episodes whose env reported an outcome
+        (:class:`~seqmarl.evaluation.WinRate`: SMAX's ``battle_won``); ``None`` where none did.
+    """
+
+    returns: list[float]
+    lengths: list[int]
+    win_rate: float | None = None
+
+    @property
+    def mean(self) -> float:
+        """The mean team return."""
+        return float(np.mean(self.returns))
+
+
+def evaluate_both_modes(play: Callable[[bool], T], seed: int | None) -> dict[str, T]:
+    """``play(deterministic)`` greedily, then with sampled actions: ``{"greedy": ..., "stochastic": ...}``.
+
+    Torch's global generator is seeded with ``seed`` before the sampled evaluation (``None``: not
+    seeded), so that a rerun samples the same actions; the greedy one draws nothing from it.
+    """
+    results = {GREEDY: play(True)}
+    if seed is not None:
+        th.manual_seed(seed)
+    results[STOCHASTIC] = play(False)
+    return results
 
 
 def matrix_score(model: BaseAlgorithm | JointPolicy, game: ExactlyScorable, options: Options = None) -> float:
@@ -191,21 +238,52 @@ class TeamEvalCallback(BaseCallback):
     joint policy exactly (:class:`~seqmarl.evaluation.ExactlyScorable`, e.g. a matrix game) its
     exact greedy score is computed too. The **score** of an evaluation, used for the best model
     and by optuna, is that exact score where there is one and the mean team return otherwise.
+    Each evaluation's win rate (:class:`~seqmarl.evaluation.WinRate`, where the env reports an
+    outcome: SMAX) is kept in :attr:`win_rates`.
 
-    Results go to the logger (``eval/mean_team_return``, ``eval/matrix_score``), to
+    Results go to the logger (``eval/mean_team_return``, ``eval/matrix_score``, ``eval/win_rate``), to
     ``log_path/evaluations.npz`` in SB3's format (``timesteps``, ``results``, ``ep_lengths``) plus
     ``real_steps`` and ``matrix_scores``, and the best model (a :meth:`JointPolicy.save` zip) to
-    ``best_model_save_path/best_model.zip``.
+    ``best_model_save_path/best_model.zip``. ``results`` and ``ep_lengths`` have one row of
+    episodes per evaluation; where the final evaluation plays another number of episodes
+    (``final_eval_episodes``) they hold each evaluation's mean instead (one value per evaluation,
+    which ``seqmarl plot`` reads as well).
+
+    A budget in real env steps (``max_real_steps``) stops training where SB3's
+    ``total_timesteps`` counts sub-steps; a final evaluation of its own (``final_eval_episodes``,
+    ``final_both_modes``) gives the final model more episodes than the learning curve's points,
+    greedy and sampled (:attr:`final_results`); ``evaluate_fn`` and ``real_steps_fn`` evaluate
+    and count the real steps of a model that is no joint policy (a shared-policy baseline).
 
     :param env_fn: builds a new PettingZoo env like the training env's.
     :param eval_freq: real env steps between evaluations (``<= 0``: only the final one).
     :param n_eval_episodes: episodes per evaluation.
-    :param seed: seed of the first evaluation episode.
+    :param seed: seed of the first evaluation episode (and of torch's generator before the
+        sampled final evaluation of ``final_both_modes``).
     :param options: the :class:`~seqmarl.SequentialOptions` used in training (or a dict of them).
     :param deterministic: greedy (default) or stochastic joint actions.
     :param log_path: folder of ``evaluations.npz`` (``None``: not written).
     :param best_model_save_path: folder of ``best_model.zip`` (``None``: not saved).
     :param max_episode_steps: an evaluation episode longer than this is an error (``None``: no guard).
+    :param max_real_steps: stop training once the training env has taken this many real env steps
+        (checked after every step, the evaluation due at that step taken first; ``None``: SB3's
+        ``total_timesteps`` alone ends training).
+    :param real_steps_fn: ``real_steps_fn(callback)``: the real env steps the training env has
+        taken (default :func:`real_env_steps`, the sum of its copies' ``real_steps``), for a
+        training VecEnv that does not count them (e.g. a shared policy's SuperSuit VecEnv, one slot
+        per agent: ``num_timesteps // n_agents``).
+    :param evaluate_fn: plays the evaluation episodes instead of ``evaluate_joint`` on the model's
+        :class:`~seqmarl.JointPolicy` (see :data:`EvaluateFn`), for a model that is no joint policy
+        (e.g. one policy shared by the agents, on SuperSuit); no exact score then, and the best
+        model is the SB3 model's zip (``model.save``).
+    :param order_seed: seeds the joint policy's generator of random acting orders
+        (``order="random"``) anew at every evaluation, so that every evaluation draws the same
+        orders (``None``: one unseeded generator for the whole run).
+    :param final_eval_episodes: episodes of the final model's evaluation at the end of training
+        (``None``: ``n_eval_episodes``); it is recorded as the last evaluation.
+    :param final_both_modes: the final model is evaluated greedily and with sampled actions
+        (:func:`evaluate_both_modes`: torch seeded with ``seed`` before sampling), both kept in
+        :attr:`final_results`; the mode of ``deterministic`` is recorded as the last evaluation.
     """
 
     def __init__(
@@ -220,9 +298,20 @@ class TeamEvalCallback(BaseCallback):
         best_model_save_path: str | Path | None = None,
         verbose: int = 0,
         max_episode_steps: int | None = MAX_EPISODE_STEPS,
+        *,
+        max_real_steps: int | None = None,
+        real_steps_fn: Callable[[BaseCallback], int] | None = None,
+        evaluate_fn: EvaluateFn | None = None,
+        order_seed: int | None = None,
+        final_eval_episodes: int | None = None,
+        final_both_modes: bool = False,
     ) -> None:
         super().__init__(verbose)
         checks.count("n_eval_episodes", n_eval_episodes)
+        if final_eval_episodes is not None:
+            checks.count("final_eval_episodes", final_eval_episodes)
+        if max_real_steps is not None:
+            checks.count("max_real_steps", max_real_steps)
         self.max_episode_steps = max_episode_steps
         self.env_fn = env_fn
         self.eval_freq = eval_freq
@@ -232,17 +321,30 @@ class TeamEvalCallback(BaseCallback):
         self.deterministic = deterministic
         self.log_path = None if log_path is None else Path(log_path)
         self.best_model_save_path = None if best_model_save_path is None else Path(best_model_save_path)
+        self.max_real_steps = max_real_steps
+        self.real_steps_fn = real_steps_fn
+        self.evaluate_fn = evaluate_fn
+        self.order_seed = order_seed
+        self.final_eval_episodes = final_eval_episodes
+        self.final_both_modes = final_both_modes
         self.env = env_fn()
-        self.exact = isinstance(self.env, ExactlyScorable)
+        self.exact = evaluate_fn is None and isinstance(self.env, ExactlyScorable)
         self.optimum = float(self.env.exact_optimum()) if self.exact else None
         self.timesteps: list[int] = []
         self.real_steps: list[int] = []
         self.results: list[list[float]] = []
         self.ep_lengths: list[list[int]] = []
+        self.win_rates: list[float | None] = []
         self.matrix_scores: list[float] = []
         self.scores: list[float] = []
         self.best_score = -np.inf
         self.real_steps_at_end = 0
+        #: the final model's evaluations by mode (``"greedy"``, ``"stochastic"``): both with
+        #: ``final_both_modes``, else the one of ``deterministic``; empty until training ends
+        self.final_results: dict[str, Evaluation] = {}
+        #: wall and CPU seconds spent in the evaluations during training, and in the final one
+        self.eval_wall_s = self.eval_cpu_s = 0.0
+        self.final_eval_wall_s = self.final_eval_cpu_s = 0.0
         self._schedule = EvalSchedule(eval_freq)
         self._policy: JointPolicy | None = None
         self._evaluating = True
@@ -257,25 +359,49 @@ class TeamEvalCallback(BaseCallback):
         """Real env steps at the first evaluation that reached the exact optimum (else ``None``)."""
         return _first_optimal(zip(self.real_steps, self.matrix_scores, strict=False), self.optimum)
 
+    def training_real_steps(self) -> int:
+        """The real env steps the training env has taken (``real_steps_fn``)."""
+        return int(self.real_steps_fn(self)) if self.real_steps_fn is not None else real_env_steps(self)
+
     def _on_training_start(self) -> None:
-        self._schedule.start(real_env_steps(self))
+        self._schedule.start(self.training_real_steps())
 
     def _on_step(self) -> bool:
-        steps = real_env_steps(self)
-        if not self._evaluating or not self._schedule.due(steps):
-            return True
-        self.evaluate(steps)
-        return self._continue_training()
+        steps = self.training_real_steps()
+        if self._evaluating and self._schedule.due(steps):
+            wall, cpu = time.perf_counter(), time.process_time()
+            self.evaluate(steps)
+            self.eval_wall_s += time.perf_counter() - wall
+            self.eval_cpu_s += time.process_time() - cpu
+            if not self._continue_training():
+                return False
+        return self.max_real_steps is None or steps < self.max_real_steps
 
     def _on_training_end(self) -> None:
         # On-policy algorithms update once more after the last rollout step: evaluate the final model.
-        steps = real_env_steps(self)
+        steps = self.training_real_steps()
         self.real_steps_at_end = steps
         if not self._evaluating:
             return
-        if self.real_steps and self.real_steps[-1] == steps and self.timesteps[-1] == self.num_timesteps:
+        mode = GREEDY if self.deterministic else STOCHASTIC
+        n = self.n_eval_episodes if self.final_eval_episodes is None else self.final_eval_episodes
+        if (
+            not self.final_both_modes
+            and n == self.n_eval_episodes
+            and self.real_steps
+            and self.real_steps[-1] == steps
+            and self.timesteps[-1] == self.num_timesteps
+        ):  # the latest evaluation is the final model's
+            self.final_results = {mode: Evaluation(self.results[-1], self.ep_lengths[-1], self.win_rates[-1])}
             return
-        self.evaluate(steps)
+        wall, cpu = time.perf_counter(), time.process_time()
+        if self.final_both_modes:
+            self.final_results = evaluate_both_modes(lambda deterministic: self.play(n, deterministic), self.seed)
+        else:
+            self.final_results = {mode: self.play(n)}
+        self._record(steps, self.final_results[mode])
+        self.final_eval_wall_s += time.perf_counter() - wall
+        self.final_eval_cpu_s += time.process_time() - cpu
 
     def _continue_training(self) -> bool:
         """Hook for subclasses (optuna pruning): ``False`` stops training."""
@@ -285,32 +411,67 @@ class TeamEvalCallback(BaseCallback):
         """Evaluate no more, not even the final model (an interrupted run ends quickly)."""
         self._evaluating = False
 
+    def _joint_policy(self, model: BaseAlgorithm | None = None) -> JointPolicy:
+        model = self.model if model is None else model
+        if self.order_seed is not None:  # a new generator of acting orders, seeded, for each evaluation
+            return JointPolicy(model, self.env, self.options, seed=self.order_seed)
+        if self._policy is None or self._policy.model is not model:
+            self._policy = JointPolicy(model, self.env, self.options)
+        return self._policy
+
+    def play(
+        self, n_episodes: int | None = None, deterministic: bool | None = None, model: BaseAlgorithm | None = None
+    ) -> Evaluation:
+        """Play one evaluation's episodes now, without recording them.
+
+        :param n_episodes: episodes (default ``n_eval_episodes``).
+        :param deterministic: greedy or sampled actions (default ``deterministic``).
+        :param model: the model to play (default the one being trained; outside training, e.g.
+            to evaluate an untrained model, pass it).
+        """
+        model = self.model if model is None else model
+        n = self.n_eval_episodes if n_episodes is None else n_episodes
+        greedy = self.deterministic if deterministic is None else deterministic
+        wins = WinRate()
+        if self.evaluate_fn is not None:
+            returns, lengths = self.evaluate_fn(model, self.env, n_eval_episodes=n, deterministic=greedy,
+                                                seed=self.seed, max_episode_steps=self.max_episode_steps,
+                                                episode_end_callback=wins)  # fmt: skip
+        else:
+            returns, lengths = cast(
+                EpisodeResults,
+                evaluate_joint(
+                    self._joint_policy(model),
+                    self.env,
+                    n_eval_episodes=n,
+                    deterministic=greedy,
+                    seed=self.seed,
+                    return_episode_rewards=True,
+                    max_episode_steps=self.max_episode_steps,
+                    episode_end_callback=wins,
+                ),
+            )
+        return Evaluation([float(r) for r in returns], [int(length) for length in lengths], wins.rate)
+
     def evaluate(self, real_steps: int) -> float:
         """Evaluate the model now, record and save the results; :return: the score."""
-        if self._policy is None or self._policy.model is not self.model:
-            self._policy = JointPolicy(self.model, self.env, self.options)
-        policy = self._policy
-        returns, lengths = cast(
-            EpisodeResults,
-            evaluate_joint(
-                policy,
-                self.env,
-                n_eval_episodes=self.n_eval_episodes,
-                deterministic=self.deterministic,
-                seed=self.seed,
-                return_episode_rewards=True,
-                max_episode_steps=self.max_episode_steps,
-            ),
-        )
-        mean_return = float(np.mean(returns))
+        return self._record(real_steps, self.play())
+
+    def _record(self, real_steps: int, evaluation: Evaluation) -> float:
+        """Record an evaluation of the model now (with its exact score), write them, save the best model."""
+        mean_return = evaluation.mean
         self.timesteps.append(int(self.num_timesteps))
         self.real_steps.append(int(real_steps))
-        self.results.append([float(r) for r in returns])
-        self.ep_lengths.append([int(n) for n in lengths])
+        self.results.append(list(evaluation.returns))
+        self.ep_lengths.append(list(evaluation.lengths))
+        self.win_rates.append(evaluation.win_rate)
         score = mean_return
         self.logger.record("eval/mean_team_return", mean_return)
         self.logger.record("eval/real_steps", real_steps)
-        exact = exact_score(policy, self.env)
+        if evaluation.win_rate is not None:
+            self.logger.record("eval/win_rate", evaluation.win_rate)
+        policy = None if self.evaluate_fn is not None else self._joint_policy()
+        exact = None if policy is None else exact_score(policy, self.env)
         if exact is not None:
             score = exact
             self.matrix_scores.append(score)
@@ -324,18 +485,27 @@ class TeamEvalCallback(BaseCallback):
             self.best_score = score
             if self.best_model_save_path is not None:
                 self.best_model_save_path.mkdir(parents=True, exist_ok=True)
-                policy.save(self.best_model_save_path / "best_model.zip")
+                path = self.best_model_save_path / "best_model.zip"
+                if policy is None:
+                    self.model.save(path)
+                else:
+                    policy.save(path)
         self.logger.dump(self.num_timesteps)
         return score
 
     def _write_evaluations(self) -> None:
         assert self.log_path is not None
         self.log_path.mkdir(parents=True, exist_ok=True)
+        if len({len(r) for r in self.results}) > 1:  # a final evaluation of its own size: one mean each
+            results = np.array([np.mean(r) for r in self.results])
+            ep_lengths = np.array([np.mean(n) for n in self.ep_lengths])
+        else:
+            results, ep_lengths = np.array(self.results), np.array(self.ep_lengths)
         arrays: dict[str, Any] = {
             "timesteps": np.array(self.timesteps),
             "real_steps": np.array(self.real_steps),
-            "results": np.array(self.results),
-            "ep_lengths": np.array(self.ep_lengths),
+            "results": results,
+            "ep_lengths": ep_lengths,
         }
         if self.exact:
             arrays["matrix_scores"] = np.array(self.matrix_scores)

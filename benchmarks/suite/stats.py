@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-#: bootstrap samples of every interval (fixed seed below: a report is reproducible); rliable calls
+#: bootstrap samples of every interval (seeded, :func:`_quiet`: a report is reproducible); rliable calls
 #: the estimator once per sample, so 2,000 keep a report of ~50 (task, method) pairs to a minute
 REPS = 2_000
 CONFIDENCE = 0.95
@@ -46,11 +46,22 @@ def _rliable() -> tuple[Any, Any]:
 
 
 @contextmanager
-def _quiet() -> Iterator[None]:
-    """rliable hands arch a legacy RandomState (reproducible), which arch warns about on every call."""
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", category=FutureWarning, module="arch")
-        yield
+def _quiet(seed: int = 0) -> Iterator[None]:
+    """One rliable call, reproducible and quiet.
+
+    rliable's stratified bootstraps draw their resamples from NumPy's global generator, whatever
+    ``random_state`` says (``np.random.choice`` in ``StratifiedBootstrap.update_indices``): it is
+    seeded for the call and restored after, so that an interval depends on its scores alone, not on
+    what ran before it. rliable hands arch a legacy RandomState, which arch warns about on every call.
+    """
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", category=FutureWarning, module="arch")
+            yield
+    finally:
+        np.random.set_state(state)
 
 
 def _state(seed: int = 0) -> np.random.RandomState:
@@ -174,8 +185,7 @@ def plot_aggregate(matrices: Mapping[str, np.ndarray], labels: Mapping[str, str]
     figure.savefig(out, bbox_inches="tight", dpi=120)
     plt.close(figure)
     taus = np.linspace(-0.25, 1.25, 61)
-    np.random.seed(0)  # rliable's profile bootstrap takes no generator: the global one, seeded
-    with _quiet():
+    with _quiet():  # rliable's profile bootstrap takes no generator: the global one, seeded
         profiles, profile_cis = library.create_performance_profile(named, taus, reps=min(REPS, 2_000))
     fig, ax = plt.subplots(figsize=(6, 4))
     plot_utils.plot_performance_profiles(profiles, taus, performance_profile_cis=profile_cis, ax=ax,
