@@ -59,15 +59,19 @@ def main() -> None:
         t: {e: {p: {k: statistics.median(m[k] for m in raw[t][e][p]) for k in KEYS} for p in PATHS} for e in args.envs}
         for t in trees
     }
-    print(f"\nSeconds per 1k real transitions, median of {args.repeats} interleaved repeats (A = {trees['A']}, "
-          f"B = {trees['B']})")  # fmt: skip
+    print(
+        f"\nSeconds per 1k real transitions, median of {args.repeats} interleaved repeats (A = {trees['A']}, "
+        f"B = {trees['B']})"
+    )
     print(f"{'env':12s} {'path':12s} {'A total':>8s} {'B total':>8s} {'A roll.':>8s} {'B roll.':>8s}  B/A total")
     ratios: dict[str, dict[str, float]] = {}
     for e in args.envs:
         for p in PATHS:
             a, b = medians["A"][e][p], medians["B"][e][p]
-            print(f"{e:12s} {p:12s} {a['total_wall']:8.3f} {b['total_wall']:8.3f} {a['rollout_wall']:8.3f} "
-                  f"{b['rollout_wall']:8.3f}  {b['total_wall'] / a['total_wall']:.3f}x")  # fmt: skip
+            print(
+                f"{e:12s} {p:12s} {a['total_wall']:8.3f} {b['total_wall']:8.3f} {a['rollout_wall']:8.3f} "
+                f"{b['rollout_wall']:8.3f}  {b['total_wall'] / a['total_wall']:.3f}x"
+            )
         ratios[e] = {}
         for t in trees:
             m = medians[t][e]

@@ -81,8 +81,14 @@ def ppo_rate(experiment: Experiment, steps: int, repeats: int) -> dict[str, Any]
         rates.append(steps / (time.perf_counter() - start))
     backend = type(vec_env.unwrapped.batch).__name__ if hasattr(vec_env.unwrapped, "batch") else type(vec_env).__name__
     vec_env.close()
-    return {"ppo_sub_steps_per_s": statistics.median(rates), "ppo_runs": rates, "n_envs": vec_env.num_envs,
-            "n_steps": int(model.n_steps), "policy": type(model.policy).__name__, "backend": backend}  # fmt: skip
+    return {
+        "ppo_sub_steps_per_s": statistics.median(rates),
+        "ppo_runs": rates,
+        "n_envs": vec_env.num_envs,
+        "n_steps": int(model.n_steps),
+        "policy": type(model.policy).__name__,
+        "backend": backend,
+    }
 
 
 def main() -> None:
@@ -113,11 +119,18 @@ def main() -> None:
         if "skipped" in row:
             print(f"{row['id']:32} skipped: {row['skipped'][:70]}")
             continue
-        print(f"{row['id']:32} {row['n_agents']:>6} {row['random_sub_steps_per_s']:>19.0f} "
-              f"{row['ppo_sub_steps_per_s']:>16.0f}  {row['backend']}")  # fmt: skip
-    meta = {"command": "OMP_NUM_THREADS=1 python benchmarks/families.py " + " ".join(
-        f"--{k.replace('_', '-')} {' '.join(v) if isinstance(v, list) else v}" for k, v in vars(args).items()),
-        "python": platform.python_version(), "machine": platform.machine()}  # fmt: skip
+        print(
+            f"{row['id']:32} {row['n_agents']:>6} {row['random_sub_steps_per_s']:>19.0f} "
+            f"{row['ppo_sub_steps_per_s']:>16.0f}  {row['backend']}"
+        )
+    meta = {
+        "command": "OMP_NUM_THREADS=1 python benchmarks/families.py "
+        + " ".join(
+            f"--{k.replace('_', '-')} {' '.join(v) if isinstance(v, list) else v}" for k, v in vars(args).items()
+        ),
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
     print(f"wrote {args.out}")

@@ -76,8 +76,16 @@ def measure(setting: str, args: argparse.Namespace) -> dict[str, Any]:
     if setting.endswith("attention"):
         kwargs["policy_kwargs"] = AgentAttentionExtractor.policy_kwargs(vec_env)
     policy = "MlpPolicy" if setting == "flat" else "MultiInputPolicy"
-    model = TimedPPO(policy, vec_env, n_steps=args.n_steps, batch_size=args.batch_size, n_epochs=args.n_epochs,
-                     seed=0, device="cpu", **kwargs)  # fmt: skip
+    model = TimedPPO(
+        policy,
+        vec_env,
+        n_steps=args.n_steps,
+        batch_size=args.batch_size,
+        n_epochs=args.n_epochs,
+        seed=0,
+        device="cpu",
+        **kwargs,
+    )
     sub_steps = args.iterations * args.n_steps * args.n_envs
     start = time.perf_counter()
     model.learn(sub_steps)

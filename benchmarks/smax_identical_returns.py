@@ -126,10 +126,15 @@ def student_act(student: DecentralizedPolicy, deterministic: bool, greedy_probs:
 def play(env: Any, act: Act, episodes: int) -> dict[str, Any]:
     wins = WinRate()
     options = SequentialOptions(team_reward="mean")
-    returns, lengths = play_episodes(env, env.possible_agents, act, options, episodes, EVAL_SEED,
-                                     episode_end_callback=wins)  # fmt: skip
-    return {"mean": float(np.mean(returns)), "win_rate": wins.rate, "returns": [float(r) for r in returns],
-            "lengths": lengths}  # fmt: skip
+    returns, lengths = play_episodes(
+        env, env.possible_agents, act, options, episodes, EVAL_SEED, episode_end_callback=wins
+    )
+    return {
+        "mean": float(np.mean(returns)),
+        "win_rate": wins.rate,
+        "returns": [float(r) for r in returns],
+        "lengths": lengths,
+    }
 
 
 def script_agreement(steps: list[Any], order: tuple[int, ...]) -> float:
@@ -168,8 +173,14 @@ def main() -> None:
     env = make_env(TASKS[TASK].env_id, {}, [])
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     command = " ".join(["python", "-m", "benchmarks.smax_identical_returns", *sys.argv[1:]])
-    meta = {"command": command, "commit": commit, "task": TASK, "episodes": n, "eval_seed": EVAL_SEED,
-            "script_move_action": MOVE}  # fmt: skip
+    meta = {
+        "command": command,
+        "commit": commit,
+        "task": TASK,
+        "episodes": n,
+        "eval_seed": EVAL_SEED,
+        "script_move_action": MOVE,
+    }
     out: dict[str, Any] = {"meta": meta}
 
     # the env: different starts, and the same episodes for the same actions
@@ -177,9 +188,11 @@ def main() -> None:
     again = np.concatenate([np.ravel(o) for o in env.reset(seed=EVAL_SEED)[0].values()])
     scripts = {"".join(map(str, order)): play(env, script(order), n) for order in itertools.permutations(range(3))}
     replay = play(env, script((0, 1, 2)), n)
-    out["env"] = {"distinct_starts": len({s.tobytes() for s in starts}),
-                  "same_seed_same_start": bool(np.array_equal(again, starts[0])),
-                  "replay_same_returns": replay["returns"] == scripts["012"]["returns"]}  # fmt: skip
+    out["env"] = {
+        "distinct_starts": len({s.tobytes() for s in starts}),
+        "same_seed_same_start": bool(np.array_equal(again, starts[0])),
+        "replay_same_returns": replay["returns"] == scripts["012"]["returns"],
+    }
     out["scripts"] = scripts
     k = TASKS[TASK].curve_episodes  # what a point of the suite's learning curve plays
     meta["curve_episodes"] = k
@@ -198,8 +211,12 @@ def main() -> None:
         for seed in args.seeds:
             trainer = build_seqmarl(Run(Path(tmp), TASK, "tppo", seed))
             untrained = trainer.evaluate(n, True)
-            floors[f"untrained_tppo_{seed}"] = {"mean": untrained.mean, "win_rate": untrained.win_rate,
-                                                "returns": untrained.returns, "lengths": untrained.lengths}  # fmt: skip
+            floors[f"untrained_tppo_{seed}"] = {
+                "mean": untrained.mean,
+                "win_rate": untrained.win_rate,
+                "returns": untrained.returns,
+                "lengths": untrained.lengths,
+            }
             trainer.vec_env.close()
     out["floors"] = floors
 
@@ -227,13 +244,18 @@ def main() -> None:
                 greedy = play(env, recorder, n)
                 acts[method] = lambda o, i, live, p=policy: p.predict(o, True, infos=i, agents=live)
                 fresh = JointPolicy.load(run.path / "model.zip", env=env, device="cpu", seed=EVAL_SEED)
-                via_suite = cast(tuple[list[float], list[int]], evaluate_joint(
-                    fresh, env, n_eval_episodes=n, deterministic=True, seed=EVAL_SEED,
-                    return_episode_rewards=True))  # fmt: skip
+                via_suite = cast(
+                    tuple[list[float], list[int]],
+                    evaluate_joint(
+                        fresh, env, n_eval_episodes=n, deterministic=True, seed=EVAL_SEED, return_episode_rewards=True
+                    ),
+                )
                 th.manual_seed(EVAL_SEED)
                 sampled = play(env, joint_act(policy, env, False, []), n)
-                extra = {"evaluate_joint_same_returns": [float(r) for r in via_suite[0]] == greedy["returns"],
-                         "parameters": int(sum(p.numel() for p in policy.model.policy.parameters()))}  # fmt: skip
+                extra = {
+                    "evaluate_joint_same_returns": [float(r) for r in via_suite[0]] == greedy["returns"],
+                    "parameters": int(sum(p.numel() for p in policy.model.policy.parameters())),
+                }
             extra.update(mean_greedy_probability=float(np.mean(probs)), min_greedy_probability=float(np.min(probs)))
             recorded[method] = recorder.steps
             agreements = {o: script_agreement(recorder.steps, tuple(map(int, o))) for o in scripts}
@@ -244,19 +266,24 @@ def main() -> None:
                 means = curve["results"].tolist()
                 # the script whose first episodes give a point's mean (the last point: the final 20 episodes)
                 matches = [next((o for o, v in out["scripts_curve_mean"].items() if v == m), None) for m in means[:-1]]
-                extra["curve"] = {"real_steps": curve["real_steps"].tolist(), "mean": means,
-                                  "script_of_point": matches}  # fmt: skip
+                extra["curve"] = {"real_steps": curve["real_steps"].tolist(), "mean": means, "script_of_point": matches}
             per_method[method] = {
-                **greedy, **extra, "decisions": sum(len(s[2]) for s in recorder.steps),
-                "best_script": best, "script_agreement": agreements[best], "script_agreements": agreements,
-                "suite_train_wall_s": suite_result.get("train_wall_s"), "real_steps": suite_result.get("real_steps"),
+                **greedy,
+                **extra,
+                "decisions": sum(len(s[2]) for s in recorder.steps),
+                "best_script": best,
+                "script_agreement": agreements[best],
+                "script_agreements": agreements,
+                "suite_train_wall_s": suite_result.get("train_wall_s"),
+                "real_steps": suite_result.get("real_steps"),
                 "same_returns_as_best_script": greedy["returns"] == scripts[best]["returns"],
                 "suite_result_same_returns": suite_result.get("returns") == greedy["returns"] if suite_result else None,
                 "sampled": {k: sampled[k] for k in ("mean", "win_rate", "returns")},
-            }  # fmt: skip
+            }
         # the other methods' joint actions on the real steps each method visited
-        per_method["joint_agreement"] = {f"{a} on {b}'s steps": joint_agreement(recorded[b], acts[a])
-                                         for a in acts for b in recorded if a != b}  # fmt: skip
+        per_method["joint_agreement"] = {
+            f"{a} on {b}'s steps": joint_agreement(recorded[b], acts[a]) for a in acts for b in recorded if a != b
+        }
         trained[str(seed)] = per_method
     out["trained"] = trained
     out["meta"]["wall_s"] = time.perf_counter() - start
@@ -270,10 +297,12 @@ def main() -> None:
             if method == "joint_agreement":
                 print(f"seed {seed} joint agreement: " + ", ".join(f"{k} {v:.3f}" for k, v in row.items()))
                 continue
-            print(f"seed {seed} {method:20} {row['mean']:8.4f} {row['win_rate']:5.2f}  best script "
-                  f"{row['best_script']} (agreement {row['script_agreement']:.4f}, same returns "
-                  f"{row['same_returns_as_best_script']}), greedy p {row['mean_greedy_probability']:.3f}, "
-                  f"sampled {row['sampled']['mean']:.4f}")  # fmt: skip
+            print(
+                f"seed {seed} {method:20} {row['mean']:8.4f} {row['win_rate']:5.2f}  best script "
+                f"{row['best_script']} (agreement {row['script_agreement']:.4f}, same returns "
+                f"{row['same_returns_as_best_script']}), greedy p {row['mean_greedy_probability']:.3f}, "
+                f"sampled {row['sampled']['mean']:.4f}"
+            )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=2))
     print(f"wrote {args.out} ({out['meta']['wall_s']:.0f} s)")

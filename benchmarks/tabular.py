@@ -171,8 +171,13 @@ def plot(rows: list[dict[str, Any]], subtitle: str, path: Path) -> None:
             reached = sorted(s for s in row["samples_to_optimal"] if s is not None)
             xs = [0, *reached, row["budget"]]
             ys = [0.0, *((i + 1) / row["seeds"] for i in range(len(reached))), len(reached) / row["seeds"]]
-            ax.step(xs, ys, where="post", label=f"{NAMES[row['learner']]} (median {_steps(row['median'])})",
-                    **STYLES[row["learner"]])  # fmt: skip
+            ax.step(
+                xs,
+                ys,
+                where="post",
+                label=f"{NAMES[row['learner']]} (median {_steps(row['median'])})",
+                **STYLES[row["learner"]],
+            )
         ax.set_title(f"{game}: greedy joint policy optimal ({rows[0]['seeds']} seeds)\n{subtitle}", fontsize=10)
         ax.set_xlabel("real env steps (samples)")
         ax.set_ylabel("fraction of seeds at the optimum")

@@ -196,8 +196,16 @@ def play_episodes(
     def act_batch(results: Sequence[Any], lives: Sequence[list[str]]) -> list[dict[str, Any]]:
         return [act(result.observations, result.infos, live) for result, live in zip(results, lives, strict=True)]
 
-    return play_batch_episodes(LocalEnvBatch.of(par_env), possible_agents, act_batch, options, n_episodes, seed,
-                               max_episode_steps, episode_end_callback)  # fmt: skip
+    return play_batch_episodes(
+        LocalEnvBatch.of(par_env),
+        possible_agents,
+        act_batch,
+        options,
+        n_episodes,
+        seed,
+        max_episode_steps,
+        episode_end_callback,
+    )
 
 
 def evaluate_joint(
@@ -256,19 +264,27 @@ def evaluate_joint(
             f"{list(policy.possible_agents)}: evaluate in the env the model was trained on."
         )
     # a vec env's copies play the episodes side by side; one env is a batch of one
-    batch: EnvBatch = vec_env.batch if isinstance(vec_env, SequentialVecEnv) and played_vec_env else LocalEnvBatch.of(
-        par_env
-    )  # fmt: skip
+    batch: EnvBatch = (
+        vec_env.batch if isinstance(vec_env, SequentialVecEnv) and played_vec_env else LocalEnvBatch.of(par_env)
+    )
 
     def act(results: Sequence[Any], lives: Sequence[list[str]]) -> list[dict[str, Any]]:
         states = [r.state for r in results] if policy.encoder.includes_state else None
-        return policy.predict_batch([r.observations for r in results], deterministic, [r.infos for r in results],
-                                    states, lives)  # fmt: skip
+        return policy.predict_batch(
+            [r.observations for r in results], deterministic, [r.infos for r in results], states, lives
+        )
 
     returns, lengths = play_batch_episodes(
-        batch, policy.possible_agents, act, policy.options, n_eval_episodes, seed, max_episode_steps,
-        episode_end_callback, policy.encoder.includes_state,
-    )  # fmt: skip
+        batch,
+        policy.possible_agents,
+        act,
+        policy.options,
+        n_eval_episodes,
+        seed,
+        max_episode_steps,
+        episode_end_callback,
+        policy.encoder.includes_state,
+    )
     if played_vec_env:
         env.reset()  # the envs were played: back to the start of a fresh episode, as the vec env expects
     if return_episode_rewards:

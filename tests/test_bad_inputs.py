@@ -122,8 +122,14 @@ def flipped(path: Path, entry: str) -> Path:
 
 def distilled(tmp_path: Path) -> Path:
     game = make("matrix-table1")
-    policy = distill(model_of(SequentialEnv(game)), lambda: make("matrix-table1"), n_samples=64, epochs=1,
-                     n_envs=2, progress_bar=False)  # fmt: skip
+    policy = distill(
+        model_of(SequentialEnv(game)),
+        lambda: make("matrix-table1"),
+        n_samples=64,
+        epochs=1,
+        n_envs=2,
+        progress_bar=False,
+    )
     return policy.save(tmp_path / "decentralized.pt")
 
 
@@ -418,15 +424,17 @@ def cli(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
 
 
 CLI_CASES = {
-    "no evaluation episodes": (["train", "--env", "matrix-climbing", "-n", "64", "--eval-episodes", "0"],
-                               "--eval-episodes must be at least 1"),
+    "no evaluation episodes": (
+        ["train", "--env", "matrix-climbing", "-n", "64", "--eval-episodes", "0"],
+        "--eval-episodes must be at least 1",
+    ),
     "invalid YAML": (["train", "--env", "matrix-climbing", "-conf", "bad.yml"], "bad.yml is not valid YAML"),
     "an unknown env id": (["train", "--env", "matrix-clmbing"], "matrix-climbing"),
     "a parameter without a value": (["train", "--env", "matrix-climbing", "-params", "n_steps"], "key:value"),
     "a missing model to continue": (["train", "--env", "matrix-climbing", "-i", "nope.zip"], "no such file"),
     "negative workers": (["train", "--env", "matrix-climbing", "--n-workers", "-1"], "--n-workers must be at least 0"),
     "nothing to enjoy": (["enjoy", "--env", "matrix-climbing"], "No runs of ppo"),
-}  # fmt: skip
+}
 
 
 @pytest.mark.parametrize("name", sorted(CLI_CASES))

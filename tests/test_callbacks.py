@@ -80,8 +80,14 @@ def test_team_eval_callback_writes_sb3_style_evaluations_and_the_best_model(tmp_
     from seqmarl.zoo.callbacks import TeamEvalCallback, matrix_score
 
     model = ppo(game="matrix-climbing")
-    callback = TeamEvalCallback(lambda: make("matrix-climbing"), eval_freq=32, n_eval_episodes=3, seed=5,
-                                log_path=tmp_path, best_model_save_path=tmp_path)  # fmt: skip
+    callback = TeamEvalCallback(
+        lambda: make("matrix-climbing"),
+        eval_freq=32,
+        n_eval_episodes=3,
+        seed=5,
+        log_path=tmp_path,
+        best_model_save_path=tmp_path,
+    )
     model.learn(256, callback=callback)
     saved = np.load(tmp_path / "evaluations.npz")
     assert list(saved["real_steps"]) == [0, 32, 64, 96, 128]  # 2 envs x 16 steps = 16 real steps per rollout
@@ -133,9 +139,16 @@ def test_team_eval_callback_final_evaluation_of_its_own_in_both_modes(tmp_path):
     from seqmarl.zoo.plots import RunLog
 
     model = ppo(n_envs=2, game="matrix-climbing")
-    callback = TeamEvalCallback(lambda: make("matrix-climbing"), eval_freq=32, n_eval_episodes=2, seed=3,
-                                deterministic=False, log_path=tmp_path / "ppo" / "climbing_1",
-                                final_eval_episodes=6, final_both_modes=True)  # fmt: skip
+    callback = TeamEvalCallback(
+        lambda: make("matrix-climbing"),
+        eval_freq=32,
+        n_eval_episodes=2,
+        seed=3,
+        deterministic=False,
+        log_path=tmp_path / "ppo" / "climbing_1",
+        final_eval_episodes=6,
+        final_both_modes=True,
+    )
     model.learn(128, callback=callback)
     assert sorted(callback.final_results) == ["greedy", "stochastic"]
     final = callback.final_results
@@ -175,9 +188,16 @@ def test_team_eval_callback_with_an_evaluation_and_a_real_step_count_of_its_own(
         return [float(len(calls))] * n_eval_episodes, [1] * n_eval_episodes
 
     model = ppo(n_envs=2)
-    callback = TeamEvalCallback(lambda: make("matrix-table1"), eval_freq=10, n_eval_episodes=3, seed=7,
-                                evaluate_fn=evaluate_fn, real_steps_fn=lambda cb: cb.num_timesteps // 4,
-                                max_real_steps=30, best_model_save_path=tmp_path)  # fmt: skip
+    callback = TeamEvalCallback(
+        lambda: make("matrix-table1"),
+        eval_freq=10,
+        n_eval_episodes=3,
+        seed=7,
+        evaluate_fn=evaluate_fn,
+        real_steps_fn=lambda cb: cb.num_timesteps // 4,
+        max_real_steps=30,
+        best_model_save_path=tmp_path,
+    )
     model.learn(10_000, callback=callback)
     assert callback.real_steps == [0, 10, 20, 30] and callback.real_steps_at_end == 30
     assert model.num_timesteps == 120

@@ -26,9 +26,21 @@ def trained(tmp_path_factory):
     """One short T-PPO run on the climbing game, shared by the enjoy / distill / plot tests."""
     cwd = tmp_path_factory.mktemp("cli")
     result = run_cli(
-        "train", "--algo", "ppo", "--env", "matrix-climbing", "-n", "1024", "--eval-freq", "128",
-        "--save-freq", "512", "-f", "logs", cwd=cwd,
-    )  # fmt: skip
+        "train",
+        "--algo",
+        "ppo",
+        "--env",
+        "matrix-climbing",
+        "-n",
+        "1024",
+        "--eval-freq",
+        "128",
+        "--save-freq",
+        "512",
+        "-f",
+        "logs",
+        cwd=cwd,
+    )
     assert result.returncode == 0, result.stderr
     return cwd, result
 
@@ -58,8 +70,22 @@ def test_train_writes_the_zoo_log_layout(trained):
 
 def test_a_second_run_gets_the_next_number(tmp_path):
     for _ in range(2):
-        result = run_cli("train", "--algo", "dqn", "--env", "matrix-table1", "-n", "40", "--eval-freq", "0",
-                         "--eval-episodes", "1", "-params", "learning_starts:10", cwd=tmp_path)  # fmt: skip
+        result = run_cli(
+            "train",
+            "--algo",
+            "dqn",
+            "--env",
+            "matrix-table1",
+            "-n",
+            "40",
+            "--eval-freq",
+            "0",
+            "--eval-episodes",
+            "1",
+            "-params",
+            "learning_starts:10",
+            cwd=tmp_path,
+        )
         assert result.returncode == 0, result.stderr
     assert sorted(p.name for p in (tmp_path / "logs" / "dqn").iterdir()) == ["matrix-table1_1", "matrix-table1_2"]
 
@@ -79,8 +105,9 @@ def test_enjoy_evaluates_the_saved_run_like_training_did(trained):
 
 def test_distill_saves_a_decentralized_policy(trained):
     cwd, _ = trained
-    result = run_cli("distill", "--algo", "ppo", "--env", "matrix-climbing", "--n-samples", "600",
-                     "--eval-episodes", "10", cwd=cwd)  # fmt: skip
+    result = run_cli(
+        "distill", "--algo", "ppo", "--env", "matrix-climbing", "--n-samples", "600", "--eval-episodes", "10", cwd=cwd
+    )
     assert result.returncode == 0, result.stderr
     summary = last_json(result.stdout)
     run_dir = cwd / "logs" / "ppo" / "matrix-climbing_1"
@@ -93,8 +120,9 @@ def test_distill_saves_a_decentralized_policy(trained):
 
 def test_plot_draws_learning_curves_and_the_joint_policy(trained):
     cwd, _ = trained
-    result = run_cli("plot", "-f", "logs", "--algo", "ppo", "--env", "matrix-climbing", "--matrix", "-y",
-                     "matrix_scores", cwd=cwd)  # fmt: skip
+    result = run_cli(
+        "plot", "-f", "logs", "--algo", "ppo", "--env", "matrix-climbing", "--matrix", "-y", "matrix_scores", cwd=cwd
+    )
     assert result.returncode == 0, result.stderr
     curves = cwd / "logs" / "learning_curves.png"
     heatmap = cwd / "logs" / "ppo" / "matrix-climbing_1" / "joint_policy.png"
@@ -104,8 +132,26 @@ def test_plot_draws_learning_curves_and_the_joint_policy(trained):
 
 @pytest.mark.parametrize("storage", [None, "study.log"])
 def test_optimize_with_two_trials_writes_a_config_that_train_accepts(tmp_path, storage):
-    args = ["train", "--algo", "ppo", "--env", "matrix-climbing", "-optimize", "--n-trials", "2", "-n", "512",
-            "--n-evaluations", "2", "--eval-episodes", "2", "--sampler", "random", "--study-name", "s"]  # fmt: skip
+    args = [
+        "train",
+        "--algo",
+        "ppo",
+        "--env",
+        "matrix-climbing",
+        "-optimize",
+        "--n-trials",
+        "2",
+        "-n",
+        "512",
+        "--n-evaluations",
+        "2",
+        "--eval-episodes",
+        "2",
+        "--sampler",
+        "random",
+        "--study-name",
+        "s",
+    ]
     if storage:
         args += ["--storage", str(tmp_path / storage)]
     result = run_cli(*args, cwd=tmp_path)
@@ -119,8 +165,20 @@ def test_optimize_with_two_trials_writes_a_config_that_train_accepts(tmp_path, s
     assert list(best) == ["matrix-climbing"] and best["matrix-climbing"]["n_timesteps"] == 512
 
     best_file = str(study_dir / "best_hyperparams.yml")
-    again = run_cli("train", "--algo", "ppo", "--env", "matrix-climbing", "-conf", best_file,
-                    "--eval-freq", "0", "--eval-episodes", "1", cwd=tmp_path)  # fmt: skip
+    again = run_cli(
+        "train",
+        "--algo",
+        "ppo",
+        "--env",
+        "matrix-climbing",
+        "-conf",
+        best_file,
+        "--eval-freq",
+        "0",
+        "--eval-episodes",
+        "1",
+        cwd=tmp_path,
+    )
     assert again.returncode == 0, again.stderr
     assert last_json(again.stdout)["sub_steps"] >= 512
 
@@ -163,10 +221,20 @@ def test_enjoy_without_a_run_names_the_fix(tmp_path):
 def test_parallel_wrappers_and_distill_settings_come_from_the_yaml(tmp_path):
     import yaml
 
-    (tmp_path / "ppo.yml").write_text(yaml.safe_dump({"matrix-climbing": {
-        "n_envs": 4, "n_steps": 16, "batch_size": 32, "n_timesteps": 256,
-        "parallel_wrappers": [{"supersuit.clip_reward_v0": {"lower_bound": -1, "upper_bound": 1}}],
-        "distill": {"n_samples": 300, "epochs": 2, "n_envs": 4}}}))  # fmt: skip
+    (tmp_path / "ppo.yml").write_text(
+        yaml.safe_dump(
+            {
+                "matrix-climbing": {
+                    "n_envs": 4,
+                    "n_steps": 16,
+                    "batch_size": 32,
+                    "n_timesteps": 256,
+                    "parallel_wrappers": [{"supersuit.clip_reward_v0": {"lower_bound": -1, "upper_bound": 1}}],
+                    "distill": {"n_samples": 300, "epochs": 2, "n_envs": 4},
+                }
+            }
+        )
+    )
     trained = run_cli("train", "--env", "matrix-climbing", "-conf", "ppo.yml", cwd=tmp_path)
     assert trained.returncode == 0, trained.stderr
     summary = last_json(trained.stdout)
@@ -197,11 +265,21 @@ def test_the_console_script_sees_modules_in_the_current_folder(tmp_path):
     )
     script = str(Path(sys.executable).parent / "seqmarl")  # the console script of this environment
     common = ["-n", "64", "--eval-freq", "0", "--eval-episodes", "1"]
-    by_path = subprocess.run([script, "train", "--env", "my_envs:climbing", *common], cwd=tmp_path,
-                             capture_output=True, text=True, timeout=300)  # fmt: skip
+    by_path = subprocess.run(
+        [script, "train", "--env", "my_envs:climbing", *common],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert by_path.returncode == 0, by_path.stderr
-    registered = subprocess.run([script, "train", "--env", "my-game", "--gym-packages", "registers", *common],
-                                cwd=tmp_path, capture_output=True, text=True, timeout=300)  # fmt: skip
+    registered = subprocess.run(
+        [script, "train", "--env", "my-game", "--gym-packages", "registers", *common],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert registered.returncode == 0, registered.stderr
 
 
@@ -243,6 +321,7 @@ def test_eval_stochastic_reaches_the_evaluation_and_the_search(tmp_path, monkeyp
     monkeypatch.setattr(search, "run_training", capture)
     seen.clear()
     with pytest.raises(Told):
-        main(["train", "--algo", "ppo", "--env", "matrix-climbing", "-optimize", "--n-trials", "1",
-              "--eval-stochastic"])  # fmt: skip
+        main(
+            ["train", "--algo", "ppo", "--env", "matrix-climbing", "-optimize", "--n-trials", "1", "--eval-stochastic"]
+        )
     assert seen["deterministic"] is False and "trial" in seen

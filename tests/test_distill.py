@@ -82,8 +82,9 @@ def test_predict_reads_only_each_agents_own_data():
 def test_predict_batch_is_predict_per_dict():
     """Many dicts in one network call: each dict's greedy actions are predict's, empty dicts stay empty."""
     env = SequentialEnv(ToyEnv(n_agents=3))
-    policy = distill(untrained(PPO, env, n_steps=32, batch_size=32), lambda: ToyEnv(n_agents=3), n_samples=300,
-                     epochs=3, **FAST)  # fmt: skip
+    policy = distill(
+        untrained(PPO, env, n_steps=32, batch_size=32), lambda: ToyEnv(n_agents=3), n_samples=300, epochs=3, **FAST
+    )
     dicts, infos = [], []
     for seed in range(4):
         observations, info = ToyEnv(n_agents=3).reset(seed=seed)

@@ -237,7 +237,6 @@ def test_the_state_space_is_probed_from_a_first_state_when_the_env_declares_none
     np.testing.assert_array_equal(engine.encoder.split(engine.observe()[0])["state"], [1.0, -1.0])
 
 
-
 def test_a_seeded_reset_seeds_the_acting_orders_as_gymnasium_seeds_np_random():
     """The engine owns each copy's order generator: a seeded reset seeds it with seeding.np_random(seed)."""
     agents = ["a0", "a1", "a2", "a3"]

@@ -58,8 +58,9 @@ def test_a_sequential_vec_env_evaluates_like_its_raw_env_and_a_vmas_batch_evalua
     model = PPO("MlpPolicy", vec_env, n_steps=16, seed=0, device="cpu")
     policy = JointPolicy(model, vec_env)  # the options and encoder of the vec env
     batched = evaluate_joint(policy, vec_env, n_eval_episodes=5, seed=4, return_episode_rewards=True)
-    raw = evaluate_joint(policy, ToyEnv(episode_length=3, departures={"a1": 2}), n_eval_episodes=5, seed=4,
-                         return_episode_rewards=True)  # fmt: skip
+    raw = evaluate_joint(
+        policy, ToyEnv(episode_length=3, departures={"a1": 2}), n_eval_episodes=5, seed=4, return_episode_rewards=True
+    )
     assert batched == raw
     vec_env.step(np.zeros(3, dtype=np.int64))  # reset after the evaluation: usable again
     pytest.importorskip("vmas")
@@ -69,8 +70,9 @@ def test_a_sequential_vec_env_evaluates_like_its_raw_env_and_a_vmas_batch_evalua
     from seqmarl.adapters.vmas import VmasEnvBatch
 
     vmas = VecMonitor(SequentialVecEnv(VmasEnvBatch("balance", 4, max_steps=5, seed=0)))
-    returns, lengths = evaluate_joint(PPO("MlpPolicy", vmas, n_steps=8, device="cpu"), vmas, n_eval_episodes=6,
-                                      seed=0, return_episode_rewards=True)  # fmt: skip
+    returns, lengths = evaluate_joint(
+        PPO("MlpPolicy", vmas, n_steps=8, device="cpu"), vmas, n_eval_episodes=6, seed=0, return_episode_rewards=True
+    )
     assert len(returns) == 6 and lengths == [5] * 6
 
 
@@ -105,8 +107,14 @@ def test_the_win_rate_counts_the_episodes_whose_last_infos_say_won():
         play_episodes(Battle(episode_length=2), ["a0", "a1", "a2"], act, options, 5, seed=0, episode_end_callback=wins)
         assert (wins.episodes, wins.rate) == (5, expected)
     silent = WinRate()
-    play_episodes(ToyEnv(), ["a0", "a1", "a2"], lambda obs, infos, live: dict.fromkeys(live, 1), options, 3,
-                  episode_end_callback=silent)  # fmt: skip
+    play_episodes(
+        ToyEnv(),
+        ["a0", "a1", "a2"],
+        lambda obs, infos, live: dict.fromkeys(live, 1),
+        options,
+        3,
+        episode_end_callback=silent,
+    )
     assert silent.rate is None and silent.episodes == 0  # the env reports no outcome
 
 

@@ -48,8 +48,9 @@ def test_the_discount_of_a_team_uses_the_learners_that_take_turns(tmp_path):
     assert config.model_kwargs["gamma"] ** 2 == pytest.approx(0.81)
     assert config.model_kwargs["gae_lambda"] ** 2 == pytest.approx(0.64)
     with pytest.raises(UsageError, match=r"learners \['b7'\] are not agents of the env"):
-        Experiment.resolve("ppo", "tests.helpers:ToyEnv", overrides={"learners": ["b7"]},
-                           config_dir=tmp_path / "ppo.yml")  # fmt: skip
+        Experiment.resolve(
+            "ppo", "tests.helpers:ToyEnv", overrides={"learners": ["b7"]}, config_dir=tmp_path / "ppo.yml"
+        )
 
 
 def test_run_folders_are_numbered_and_found(tmp_path):
@@ -84,5 +85,8 @@ def test_both_vec_env_paths_train_the_same_model(tmp_path):
 
 def test_workers_flag_only_with_the_sequential_vec_env():
     with pytest.raises(UsageError, match="--n-workers"):
-        run_training(Experiment.resolve("ppo", "matrix-climbing"), None,
-                     TrainingFlags(n_timesteps=64, vec_env="dummy", n_workers=2))  # fmt: skip
+        run_training(
+            Experiment.resolve("ppo", "matrix-climbing"),
+            None,
+            TrainingFlags(n_timesteps=64, vec_env="dummy", n_workers=2),
+        )

@@ -93,8 +93,11 @@ def test_natively_batched_families_train_on_their_batch():
     assert make_family_batch("mpe2/simple_spread_v3", 3) is None  # one env object per copy
     with pytest.raises(ValueError, match="Did you mean 'vmas/balance'"):
         make_family_batch("vmas/balanse", 3)
-    result = run_training(Experiment.resolve("ppo", "vmas/balance", overrides={"n_envs": 4, "n_steps": 64}), None,
-                          TrainingFlags(n_timesteps=256, eval_freq=0, eval_episodes=1))  # fmt: skip
+    result = run_training(
+        Experiment.resolve("ppo", "vmas/balance", overrides={"n_envs": 4, "n_steps": 64}),
+        None,
+        TrainingFlags(n_timesteps=256, eval_freq=0, eval_episodes=1),
+    )
     train_env = result.model.get_env()
     assert isinstance(train_env.venv.batch, VmasEnvBatch) and train_env.num_envs == 4
     assert result.summary["real_steps"] > 0

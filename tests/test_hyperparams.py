@@ -115,8 +115,7 @@ def test_marl_gae_lambda_is_per_real_step(tmp_path):
 def test_an_override_replaces_either_form_of_gamma_and_lambda(tmp_path):
     # an optuna trial samples SB3's per-sub-step gae_lambda over entries written per real step
     write(tmp_path, "ppo.yml", "game: {marl_gae_lambda: 0.9, marl_gamma: 0.99}\n")
-    config = load_config("ppo", "game", n_agents=3, overrides={"gae_lambda": 0.8, "gamma": 0.95},
-                         config_dir=tmp_path)  # fmt: skip
+    config = load_config("ppo", "game", n_agents=3, overrides={"gae_lambda": 0.8, "gamma": 0.95}, config_dir=tmp_path)
     assert (config.model_kwargs["gae_lambda"], config.model_kwargs["gamma"]) == (0.8, 0.95)
     write(tmp_path, "ppo.yml", "game: {gae_lambda: 0.9, gamma: 0.99}\n")
     config = load_config("ppo", "game", n_agents=2, overrides={"marl_gae_lambda": 0.81}, config_dir=tmp_path)
@@ -172,13 +171,17 @@ def test_an_individual_credit_entry_gets_its_callback_once(tmp_path):
     from seqmarl.algos.individual_credit import IndividualCreditCallback
 
     buffer = "rollout_buffer_class: seqmarl.algos.individual_credit.IndividualCreditRolloutBuffer"
-    folder = write(tmp_path, "ppo.yml", f"""
+    folder = write(
+        tmp_path,
+        "ppo.yml",
+        f"""
 bare: {{{buffer}}}
 listed:
   {buffer}
   callbacks: [seqmarl.algos.individual_credit.IndividualCreditCallback]
 plain: {{n_steps: 8}}
-""")  # fmt: skip
+""",
+    )
     for entry in ("bare", "listed"):
         callbacks = load_config("ppo", entry, config_dir=folder).callbacks
         assert [type(c) for c in callbacks] == [IndividualCreditCallback]

@@ -19,20 +19,30 @@ GAMMA, LAMBDA = 0.9, 0.8
 
 def own_reward_env(**kwargs):
     # agent i earns (i + 1) * (its action + 1) * 10^t at real step t = 1, 2, ...: every share is tellable apart
-    return ToyEnv(n_agents=2, reward_fn=lambda t, actions: {a: (int(a[1]) + 1) * (int(actions[a]) + 1) * 10.0**t
-                                                             for a in actions}, **kwargs)  # fmt: skip
+    return ToyEnv(
+        n_agents=2,
+        reward_fn=lambda t, actions: {a: (int(a[1]) + 1) * (int(actions[a]) + 1) * 10.0**t for a in actions},
+        **kwargs,
+    )
 
 
 def hand_buffer(episode_starts, dones=False, terminated=()):
     """Two agents taking turns 0, 1, 0, 1 in one env (rounds 0, 0, 1, 1); known values and own rewards."""
-    buffer = IndividualCreditRolloutBuffer(4, spaces.Box(-1, 1, (2,)), spaces.Box(-1, 1, (1,)), gamma=GAMMA,
-                                           gae_lambda=LAMBDA, n_envs=1)  # fmt: skip
+    buffer = IndividualCreditRolloutBuffer(
+        4, spaces.Box(-1, 1, (2,)), spaces.Box(-1, 1, (1,)), gamma=GAMMA, gae_lambda=LAMBDA, n_envs=1
+    )
     buffer.round_length = 2
     buffer.reset()  # SB3 resets the buffer at every rollout's start: the round length stays
     values = [1.0, 2.0, 3.0, 4.0]
     for t in range(4):
-        buffer.add(np.zeros((1, 2), np.float32), np.zeros((1, 1), np.float32), np.array([99.0]),
-                   np.array([episode_starts[t]]), th.tensor([[values[t]]]), th.zeros(1))  # fmt: skip
+        buffer.add(
+            np.zeros((1, 2), np.float32),
+            np.zeros((1, 1), np.float32),
+            np.array([99.0]),
+            np.array([episode_starts[t]]),
+            th.tensor([[values[t]]]),
+            th.zeros(1),
+        )
     buffer.agents[:, 0] = [0, 1, 0, 1]
     buffer.rounds[:, 0] = [0, 0, 1, 1]
     buffer.own_rewards[:, 0] = [10.0, 20.0, 30.0, 40.0]
@@ -71,8 +81,7 @@ def test_a_time_limit_bootstraps_each_agent_on_its_last_turn():
 def test_the_callback_marks_terminations_and_counts_rounds():
     # a1 terminates at real step 1; a0 ends the episode at real step 2, terminated or truncated
     for truncate, a0_ends in ((False, 1), (True, 0)):
-        model = ppo(SequentialEnv(own_reward_env(episode_length=2, departures={"a1": 1}, truncate=truncate)),
-                    n_steps=6)  # fmt: skip
+        model = ppo(SequentialEnv(own_reward_env(episode_length=2, departures={"a1": 1}, truncate=truncate)), n_steps=6)
         model.learn(6, callback=IndividualCreditCallback())
         buffer = model.rollout_buffer
         np.testing.assert_array_equal(buffer.agents[:, 0], [0, 1, 0] * 2)
@@ -89,14 +98,25 @@ def test_with_teams_a_round_is_the_learners_turns():
 
 
 def ppo(env, buffer_kwargs=None, n_steps=8, seed=0):
-    return PPO("MlpPolicy", env, n_steps=n_steps, batch_size=n_steps, n_epochs=1, gamma=GAMMA, gae_lambda=LAMBDA,
-               seed=seed, device="cpu", rollout_buffer_class=IndividualCreditRolloutBuffer,
-               rollout_buffer_kwargs=buffer_kwargs or {})  # fmt: skip
+    return PPO(
+        "MlpPolicy",
+        env,
+        n_steps=n_steps,
+        batch_size=n_steps,
+        n_epochs=1,
+        gamma=GAMMA,
+        gae_lambda=LAMBDA,
+        seed=seed,
+        device="cpu",
+        rollout_buffer_class=IndividualCreditRolloutBuffer,
+        rollout_buffer_kwargs=buffer_kwargs or {},
+    )
 
 
 def test_the_callback_gives_each_sample_its_agents_reward():
-    env = make_vec_env(lambda: SequentialEnv(own_reward_env(episode_length=3), order="random", team_reward="sum"),
-                       n_envs=2, seed=0)  # fmt: skip
+    env = make_vec_env(
+        lambda: SequentialEnv(own_reward_env(episode_length=3), order="random", team_reward="sum"), n_envs=2, seed=0
+    )
     model = ppo(env)
     model.learn(16, callback=IndividualCreditCallback())
     buffer = model.rollout_buffer
@@ -116,8 +136,17 @@ def test_the_callback_gives_each_sample_its_agents_reward():
 def test_team_credit_is_plain_ppo():
     def trained(buffer_class, **kwargs):
         env = SequentialEnv(own_reward_env())
-        model = PPO("MlpPolicy", env, n_steps=8, batch_size=8, n_epochs=2, seed=0, device="cpu",
-                    rollout_buffer_class=buffer_class, rollout_buffer_kwargs=kwargs)  # fmt: skip
+        model = PPO(
+            "MlpPolicy",
+            env,
+            n_steps=8,
+            batch_size=8,
+            n_epochs=2,
+            seed=0,
+            device="cpu",
+            rollout_buffer_class=buffer_class,
+            rollout_buffer_kwargs=kwargs,
+        )
         model.learn(32, callback=IndividualCreditCallback() if buffer_class is not RolloutBuffer else None)
         return model
 
@@ -131,8 +160,16 @@ def test_team_credit_is_plain_ppo():
 
 def test_maskable_ppo_and_dict_observations():
     env = SequentialEnv(TOYS["masks_in_infos"](), observation_mode="dict")
-    model = MaskablePPO("MultiInputPolicy", env, n_steps=9, batch_size=9, n_epochs=1, seed=0, device="cpu",
-                        rollout_buffer_class=IndividualCreditRolloutBuffer)  # fmt: skip
+    model = MaskablePPO(
+        "MultiInputPolicy",
+        env,
+        n_steps=9,
+        batch_size=9,
+        n_epochs=1,
+        seed=0,
+        device="cpu",
+        rollout_buffer_class=IndividualCreditRolloutBuffer,
+    )
     model.learn(18, callback=IndividualCreditCallback())
     assert sorted(set(model.rollout_buffer.agents.ravel())) == [0, 1, 2]
     assert np.isfinite(model.rollout_buffer.advantages).all()
@@ -163,8 +200,9 @@ def small_reward(agent, action, t):
 
 
 def credit_env(n_agents=2, **kwargs):
-    return ToyEnv(n_agents=n_agents, reward_fn=lambda t, actions: {a: small_reward(a, actions[a], t) for a in actions},
-                  **kwargs)  # fmt: skip
+    return ToyEnv(
+        n_agents=n_agents, reward_fn=lambda t, actions: {a: small_reward(a, actions[a], t) for a in actions}, **kwargs
+    )
 
 
 class SecondRollout(BaseCallback):
@@ -188,11 +226,14 @@ class SecondRollout(BaseCallback):
             return
         buffer = self.model.rollout_buffer
         self.captured = {
-            "advantages": buffer.advantages.copy(), "values": buffer.values.copy(),
+            "advantages": buffer.advantages.copy(),
+            "values": buffer.values.copy(),
             "actions": buffer.actions.reshape(buffer.buffer_size, buffer.n_envs).astype(int),
-            "episode_starts": buffer.episode_starts.copy(), "last_values": self.locals["values"].numpy().ravel(),
-            "acting": np.array(self.acting), "next_acting": list(self.next),
-        }  # fmt: skip
+            "episode_starts": buffer.episode_starts.copy(),
+            "last_values": self.locals["values"].numpy().ravel(),
+            "acting": np.array(self.acting),
+            "next_acting": list(self.next),
+        }
 
 
 def second_rollout(env, n_steps, n_envs=1, seed=0):
@@ -225,8 +266,9 @@ def test_learn_bootstraps_time_limits_and_next_rollout_turns_by_one_real_step():
 def test_learn_with_a_random_order_discounts_one_real_step_between_turns():
     # three agents in a random order, episodes of four rounds cut by a time limit, rollouts of three rounds
     # in two copies: the second rollout holds rounds 3 (the first episode's last), 4 and 5 (the next's first two)
-    env = make_sequential_vec_env(lambda: credit_env(3, episode_length=4, truncate=True), n_envs=2,
-                                  options={"order": "random"})  # fmt: skip
+    env = make_sequential_vec_env(
+        lambda: credit_env(3, episode_length=4, truncate=True), n_envs=2, options={"order": "random"}
+    )
     c = second_rollout(env, n_steps=9, n_envs=2, seed=3)  # PPO's seed seeds the copies' orders
     g, gl = GAMMA**3, (GAMMA * LAMBDA) ** 3  # one real step = three sub-steps
     gaps = set()

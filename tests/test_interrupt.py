@@ -29,8 +29,15 @@ def run_cli(cwd: Path, *args: str, sigint: signal.Handlers = signal.SIG_DFL) -> 
     and a child inherits that).
     """
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
-    return subprocess.run([sys.executable, "-m", "seqmarl", *args], cwd=cwd, env=env, capture_output=True,
-                          text=True, timeout=300, preexec_fn=lambda: signal.signal(signal.SIGINT, sigint))  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "seqmarl", *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, sigint),
+    )
 
 
 @pytest.fixture
@@ -71,11 +78,31 @@ def enjoy_works_or_refuses_in_one_line(cwd: Path, env_id: str) -> None:
 @pytest.mark.parametrize("signals", [1, 2])
 def test_a_signal_during_training(tmp_path, signals):
     (tmp_path / "ppo.yml").write_text(
-        yaml.safe_dump({"matrix-climbing": {"n_envs": 4, "n_steps": 32, "batch_size": 64, "callbacks": [
-            {"tests.helpers.SignalAtStep": {"timestep": 512, "signals": signals}}]}})
-    )  # fmt: skip
-    result = run_cli(tmp_path, "train", "--env", "matrix-climbing", "-conf", "ppo.yml", "-n", "100000",
-                     "--eval-freq", "100", "--save-freq", "256")  # fmt: skip
+        yaml.safe_dump(
+            {
+                "matrix-climbing": {
+                    "n_envs": 4,
+                    "n_steps": 32,
+                    "batch_size": 64,
+                    "callbacks": [{"tests.helpers.SignalAtStep": {"timestep": 512, "signals": signals}}],
+                }
+            }
+        )
+    )
+    result = run_cli(
+        tmp_path,
+        "train",
+        "--env",
+        "matrix-climbing",
+        "-conf",
+        "ppo.yml",
+        "-n",
+        "100000",
+        "--eval-freq",
+        "100",
+        "--save-freq",
+        "256",
+    )
     assert result.returncode == 130, result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and "interrupted" in result.stderr
     run = tmp_path / "logs" / "ppo" / "matrix-climbing_1"
@@ -89,9 +116,23 @@ def test_a_signal_during_training(tmp_path, signals):
 
 @pytest.mark.parametrize("signals", [1, 2])
 def test_a_signal_during_an_evaluation(tmp_path, signals):
-    result = run_cli(tmp_path, "train", "--env", "tests.helpers:InterruptingToy", "--env-kwargs",
-                     "trigger:101", f"signals:{signals}", "--seed", "100", "-n", "100000", "--eval-freq", "200",
-                     "--eval-episodes", "3")  # fmt: skip
+    result = run_cli(
+        tmp_path,
+        "train",
+        "--env",
+        "tests.helpers:InterruptingToy",
+        "--env-kwargs",
+        "trigger:101",
+        f"signals:{signals}",
+        "--seed",
+        "100",
+        "-n",
+        "100000",
+        "--eval-freq",
+        "200",
+        "--eval-episodes",
+        "3",
+    )
     assert result.returncode == 130, result.stderr
     run = next((tmp_path / "logs" / "ppo").iterdir())
     check_run_folder(run)
@@ -131,9 +172,17 @@ def test_a_signal_during_the_final_save(tmp_path, monkeypatch, sigint_handler, s
 
 def test_sigterm_stops_like_ctrl_c(tmp_path):
     (tmp_path / "ppo.yml").write_text(
-        yaml.safe_dump({"matrix-climbing": {"n_envs": 4, "n_steps": 32, "batch_size": 64, "callbacks": [
-            {"tests.helpers.SignalAtStep": {"timestep": 256, "signum": int(signal.SIGTERM)}}]}})
-    )  # fmt: skip
+        yaml.safe_dump(
+            {
+                "matrix-climbing": {
+                    "n_envs": 4,
+                    "n_steps": 32,
+                    "batch_size": 64,
+                    "callbacks": [{"tests.helpers.SignalAtStep": {"timestep": 256, "signum": int(signal.SIGTERM)}}],
+                }
+            }
+        )
+    )
     result = run_cli(tmp_path, "train", "--env", "matrix-climbing", "-conf", "ppo.yml", "-n", "100000")
     assert result.returncode == 130 and "SIGTERM" in result.stderr
     check_run_folder(tmp_path / "logs" / "ppo" / "matrix-climbing_1")
@@ -142,11 +191,20 @@ def test_sigterm_stops_like_ctrl_c(tmp_path):
 def test_a_process_started_with_sigint_ignored_keeps_ignoring_it(tmp_path):
     """A `nohup ... &` job, or a background job of a script: SIGINT neither stops nor kills training."""
     (tmp_path / "ppo.yml").write_text(
-        yaml.safe_dump({"matrix-climbing": {"n_envs": 4, "n_steps": 32, "batch_size": 64, "callbacks": [
-            {"tests.helpers.SignalAtStep": {"timestep": 256, "signals": 2}}]}})
-    )  # fmt: skip
-    result = run_cli(tmp_path, "train", "--env", "matrix-climbing", "-conf", "ppo.yml", "-n", "1024",
-                     sigint=signal.SIG_IGN)  # fmt: skip
+        yaml.safe_dump(
+            {
+                "matrix-climbing": {
+                    "n_envs": 4,
+                    "n_steps": 32,
+                    "batch_size": 64,
+                    "callbacks": [{"tests.helpers.SignalAtStep": {"timestep": 256, "signals": 2}}],
+                }
+            }
+        )
+    )
+    result = run_cli(
+        tmp_path, "train", "--env", "matrix-climbing", "-conf", "ppo.yml", "-n", "1024", sigint=signal.SIG_IGN
+    )
     assert result.returncode == 0, result.stderr
     summary = json.loads((tmp_path / "logs" / "ppo" / "matrix-climbing_1" / "summary.json").read_text())
     assert not summary["interrupted"] and summary["sub_steps"] >= 1024

@@ -150,13 +150,22 @@ def test_the_vmapped_batch_is_the_per_env_path():
 
 def test_maskable_ppo_trains_on_the_batch_and_the_policy_plays_smax():
     vec_env = SequentialVecEnv(JaxMarlEnvBatch(make_smax("3m"), num_envs=4, seed=0))
-    model = MaskablePPO("MlpPolicy", vec_env, n_steps=32, batch_size=64, n_epochs=1, seed=0, device="cpu",
-                        gamma=transformed_gamma(0.99, vec_env.n_agents))  # fmt: skip
+    model = MaskablePPO(
+        "MlpPolicy",
+        vec_env,
+        n_steps=32,
+        batch_size=64,
+        n_epochs=1,
+        seed=0,
+        device="cpu",
+        gamma=transformed_gamma(0.99, vec_env.n_agents),
+    )
     model.learn(256)
     policy = JointPolicy(model, vec_env)
     wins = WinRate()
-    returns, lengths = evaluate_joint(policy, SmaxParallelEnv("3m"), n_eval_episodes=2, seed=0,
-                                      return_episode_rewards=True, episode_end_callback=wins)  # fmt: skip
+    returns, lengths = evaluate_joint(
+        policy, SmaxParallelEnv("3m"), n_eval_episodes=2, seed=0, return_episode_rewards=True, episode_end_callback=wins
+    )
     assert len(returns) == 2 and all(np.isfinite(returns)) and all(0 < n <= 101 for n in lengths)
     assert wins.episodes == 2 and wins.rate in (0.0, 0.5, 1.0)  # every SMAX episode reports its outcome
 
@@ -190,8 +199,9 @@ def test_a_deep_copy_is_independent_and_compiles_nothing():
     actions = {a: masked_choice(rng, infos[a]["action_mask"]) for a in original.agents}
     stepped = twin.step(actions)[0]
     # stepping the copy leaves the original where it was: the same step from it gives the same result
-    np.testing.assert_allclose(original.step(actions)[0][original.possible_agents[0]],
-                               stepped[original.possible_agents[0]], atol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(
+        original.step(actions)[0][original.possible_agents[0]], stepped[original.possible_agents[0]], atol=1e-6
+    )
     assert twin.observation_space("ally_0") is not original.observation_space("ally_0")
 
 

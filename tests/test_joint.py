@@ -200,8 +200,9 @@ def test_save_load_round_trip_acts_identically(name, tmp_path):
         for agent in want:
             np.testing.assert_array_equal(got[agent], want[agent], err_msg=f"step {k} {agent}")
     # still an SB3 model file: its algorithm loads it as usual
-    np.testing.assert_array_equal(PPO.load(path).policy.state_dict()["action_net.weight"],
-                                  model.policy.state_dict()["action_net.weight"])  # fmt: skip
+    np.testing.assert_array_equal(
+        PPO.load(path).policy.state_dict()["action_net.weight"], model.policy.state_dict()["action_net.weight"]
+    )
 
 
 def test_a_saved_extractor_stores_the_layout_not_the_encoder(tmp_path):

@@ -108,8 +108,15 @@ def test_the_expectile_critic_works_with_masks_dict_observations_and_box_actions
     env = SequentialEnv(TOYS["box" if actions == "box" else "masks_in_infos"](), observation_mode=mode)
     policy = "MultiInputPolicy" if mode == "dict" else "MlpPolicy"
     kwargs = {"n_steps": 16} if algo == "a2c" else {"n_steps": 16, "batch_size": 16, "n_epochs": 1}
-    model = cls(policy, env, rollout_buffer_class=ExpectileRolloutBuffer, rollout_buffer_kwargs={"tau": 0.9},
-                seed=0, device="cpu", **kwargs)  # fmt: skip
+    model = cls(
+        policy,
+        env,
+        rollout_buffer_class=ExpectileRolloutBuffer,
+        rollout_buffer_kwargs={"tau": 0.9},
+        seed=0,
+        device="cpu",
+        **kwargs,
+    )
     model.learn(32)
     buffer = model.rollout_buffer
     assert isinstance(buffer, ExpectileRolloutBuffer) and buffer.tau == 0.9

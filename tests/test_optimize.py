@@ -15,8 +15,18 @@ from tests.helpers import RecordBufferCallback
 
 
 def settings(tmp_path, **kwargs):
-    base = dict(algo="ppo", env_id="matrix-climbing", log_folder=tmp_path, n_trials=2, n_timesteps=256,
-                n_evaluations=2, eval_episodes=1, sampler="random", pruner="none", verbose=0)  # fmt: skip
+    base = dict(
+        algo="ppo",
+        env_id="matrix-climbing",
+        log_folder=tmp_path,
+        n_trials=2,
+        n_timesteps=256,
+        n_evaluations=2,
+        eval_episodes=1,
+        sampler="random",
+        pruner="none",
+        verbose=0,
+    )
     return SearchSettings(**{**base, **kwargs})
 
 
@@ -97,8 +107,10 @@ def test_a_search_keeps_the_entrys_buffer_and_its_callbacks(tmp_path):
     # expectile buffer, so every trial trains the entry's buffer, with the callback it requires
     # (without it the buffer raises and the trial crashes), and the best entry keeps the buffer
     conf = tmp_path / "ppo.yml"
-    conf.write_text("matrix-climbing: {n_envs: 2, marl_gamma: 0.99, rollout_buffer_class: "
-                    "seqmarl.algos.individual_credit.IndividualCreditRolloutBuffer}\n")  # fmt: skip
+    conf.write_text(
+        "matrix-climbing: {n_envs: 2, marl_gamma: 0.99, rollout_buffer_class: "
+        "seqmarl.algos.individual_credit.IndividualCreditRolloutBuffer}\n"
+    )
     RecordBufferCallback.seen.clear()
     record = {"callbacks": [{"tests.helpers.RecordBufferCallback": {}}]}
     study = optimize(settings(tmp_path, config_dir=conf, overrides=record))

@@ -13,8 +13,15 @@ from tests.helpers import ToyEnv, first_actions, max_reward, reverse_order
 def test_defaults_and_keys():
     options = SequentialOptions()
     assert SequentialOptions.keys() == (
-        "order", "team_reward", "include_state", "observation_mode", "share_actions", "learners", "others", "agent_id"
-    )  # fmt: skip
+        "order",
+        "team_reward",
+        "include_state",
+        "observation_mode",
+        "share_actions",
+        "learners",
+        "others",
+        "agent_id",
+    )
     assert options.to_dict() == {
         "order": "fixed",
         "team_reward": "mean",

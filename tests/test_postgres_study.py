@@ -23,10 +23,37 @@ pytestmark = pytest.mark.skipif(URL is None, reason="SEQMARL_POSTGRES_URL is not
 
 def worker(study_name, n_trials, cwd, n_timesteps=512, heartbeat=1):
     """One optimization worker: the same command a user runs on each machine."""
-    args = [sys.executable, "-m", "seqmarl", "train", "--algo", "ppo", "--env", "matrix-climbing", "-optimize",
-            "--storage", URL, "--study-name", study_name, "--n-trials", str(n_trials), "-n", str(n_timesteps),
-            "--n-evaluations", "2", "--eval-episodes", "1", "--sampler", "random", "--pruner", "none",
-            "--heartbeat-interval", str(heartbeat), "-f", str(cwd / "logs")]  # fmt: skip
+    args = [
+        sys.executable,
+        "-m",
+        "seqmarl",
+        "train",
+        "--algo",
+        "ppo",
+        "--env",
+        "matrix-climbing",
+        "-optimize",
+        "--storage",
+        URL,
+        "--study-name",
+        study_name,
+        "--n-trials",
+        str(n_trials),
+        "-n",
+        str(n_timesteps),
+        "--n-evaluations",
+        "2",
+        "--eval-episodes",
+        "1",
+        "--sampler",
+        "random",
+        "--pruner",
+        "none",
+        "--heartbeat-interval",
+        str(heartbeat),
+        "-f",
+        str(cwd / "logs"),
+    ]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     return subprocess.Popen(args, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 

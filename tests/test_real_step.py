@@ -20,8 +20,9 @@ def batch_of(*envs) -> LocalEnvBatch:
 
 def test_team_reward_is_over_the_learners_and_the_others_act_on_what_they_saw():
     rewards = {"a0": 1.0, "a1": 10.0, "a2": 100.0}
-    env = ToyEnv(reward_fn=lambda t, actions: dict(rewards), action_spaces={a: spaces.Discrete(5) for a in
-                                                                            ("a0", "a1", "a2")})  # fmt: skip
+    env = ToyEnv(
+        reward_fn=lambda t, actions: dict(rewards), action_spaces={a: spaces.Discrete(5) for a in ("a0", "a1", "a2")}
+    )
     options = SequentialOptions(team_reward="sum", learners=["a0", "a2"], others="random")
     stepper = RealStepper(batch_of(env), options, ["a0", "a2"])
     _, lives = stepper.reset([0], [7])
@@ -128,7 +129,9 @@ def test_the_others_of_an_evaluation_episode_follow_its_reset_seed():
     play_episodes(env, ["a0"], lambda o, i, live: {"a0": 0}, options, 2, seed=20)
     for episode, seed in enumerate((20, 21)):
         rng = others_generator(seed)
-        expected = [(sample_action(masks["a1"], rng, env_action_mask(None, None)),
-                     sample_action(masks["a2"], rng)) for _ in range(6)]  # fmt: skip
-        got = [(r["a1"], r["a2"]) for r in env.received[6 * episode: 6 * episode + 6]]
+        expected = [
+            (sample_action(masks["a1"], rng, env_action_mask(None, None)), sample_action(masks["a2"], rng))
+            for _ in range(6)
+        ]
+        got = [(r["a1"], r["a2"]) for r in env.received[6 * episode : 6 * episode + 6]]
         assert got == expected

@@ -76,8 +76,11 @@ class RandomEnv(ParallelEnv):
                 "multidiscrete": spaces.MultiDiscrete([2, size]),
                 "box": spaces.Box(-1.0 - k, 1.0 + k, (size,), np.float32),
             }[spec.kind]
-            own = {"box2": spaces.Box(-1, 1, (2,), np.float32), "box3": spaces.Box(0, 5, (3,), np.float32),
-                   "discrete": spaces.Discrete(3)}[spec.observations[k]]  # fmt: skip
+            own = {
+                "box2": spaces.Box(-1, 1, (2,), np.float32),
+                "box3": spaces.Box(0, 5, (3,), np.float32),
+                "discrete": spaces.Discrete(3),
+            }[spec.observations[k]]
             if spec.masks == "obs":
                 n_actions = int(self._actions[agent].n)  # type: ignore[attr-defined]
                 own = spaces.Dict({"observation": own, "action_mask": spaces.MultiBinary(n_actions)})

@@ -117,8 +117,13 @@ class LockEnv(ParallelEnv):
         done = len(self.history) == self.horizon
         reward = float(done and self.history == self.code)
         agents, self.agents = self.agents, [] if done else self.agents
-        return (self._observe(), dict.fromkeys(agents, reward), dict.fromkeys(agents, done),
-                dict.fromkeys(agents, False), {a: {} for a in agents})  # fmt: skip
+        return (
+            self._observe(),
+            dict.fromkeys(agents, reward),
+            dict.fromkeys(agents, done),
+            dict.fromkeys(agents, False),
+            {a: {} for a in agents},
+        )
 
 
 class UnseededGame(MatrixGame):
@@ -133,9 +138,17 @@ class UnseededGame(MatrixGame):
 
 @pytest.mark.parametrize(
     ("env_id", "expected"),
-    [("matrix-table1", 10.0), ("matrix-table3", 10.0), ("matrix-table5", 8.0), ("matrix-climbing", 11.0),
-     ("matrix-penalty", 10.0), ("matrix-risky3", 10.0), ("matrix-hetero", 10.0), ("matrix-multitask", 10.0)],
-)  # fmt: skip
+    [
+        ("matrix-table1", 10.0),
+        ("matrix-table3", 10.0),
+        ("matrix-table5", 8.0),
+        ("matrix-climbing", 11.0),
+        ("matrix-penalty", 10.0),
+        ("matrix-risky3", 10.0),
+        ("matrix-hetero", 10.0),
+        ("matrix-multitask", 10.0),
+    ],
+)
 def test_optimal_value_of_the_papers_matrix_games(env_id: str, expected: float) -> None:
     assert optimal_value(lambda: make(env_id)) == expected
     assert make(env_id).optimal_value() == expected  # the game's own model agrees
@@ -193,9 +206,15 @@ def test_aec_envs_are_accepted() -> None:
 
 @pytest.mark.parametrize(
     ("kwargs", "gamma", "expected"),
-    [({}, 1.0, 10.0), ({}, 0.5, 3.75), ({"horizon": 1}, 1.0, 1.0), ({"horizon": 20}, 1.0, 95.0),
-     ({"start": 3}, 1.0, 10.0), ({"leave_after": 1}, 1.0, 5.0)],
-)  # fmt: skip
+    [
+        ({}, 1.0, 10.0),
+        ({}, 0.5, 3.75),
+        ({"horizon": 1}, 1.0, 1.0),
+        ({"horizon": 20}, 1.0, 95.0),
+        ({"start": 3}, 1.0, 10.0),
+        ({"leave_after": 1}, 1.0, 5.0),
+    ],
+)
 def test_optimal_value_plans_past_the_myopic_trap(kwargs: dict[str, Any], gamma: float, expected: float) -> None:
     assert optimal_value(lambda: ChainEnv(**kwargs), gamma=gamma) == pytest.approx(expected)
 
@@ -257,10 +276,15 @@ FAST = {"epsilon": 1.0, "learning_rate": 0.5, "stop_at_optimum": True}
 @pytest.mark.parametrize("learner", sorted(LEARNERS))
 @pytest.mark.parametrize(
     ("env_fn", "budget"),
-    [(lambda: make("matrix-table3"), 1000), (lambda: make("matrix-hetero"), 3000), (ChainEnv, 3000),
-     (lambda: ChainEnv(start=3, leave_after=1), 3000), (lambda: ChainEnv(horizon=6), 8000)],
+    [
+        (lambda: make("matrix-table3"), 1000),
+        (lambda: make("matrix-hetero"), 3000),
+        (ChainEnv, 3000),
+        (lambda: ChainEnv(start=3, leave_after=1), 3000),
+        (lambda: ChainEnv(horizon=6), 8000),
+    ],
     ids=["table3", "hetero", "chain", "chain-departure", "chain-6"],
-)  # fmt: skip
+)
 def test_every_learner_reaches_the_optimum_on_small_games(learner: str, env_fn: Any, budget: int) -> None:
     for seed in range(5):
         result = LEARNERS[learner](env_fn, seed=seed, budget=budget, eval_every=50, **FAST)
@@ -282,8 +306,9 @@ def test_every_learner_solves_the_multitask_game(learner: str) -> None:
         return make("matrix-multitask")
 
     for seed in range(3):
-        result = LEARNERS[learner](env, seed=seed, budget=15_000, eval_every=250, epsilon=1.0, learning_rate=0.5,
-                                   stop_at_optimum=True)  # fmt: skip
+        result = LEARNERS[learner](
+            env, seed=seed, budget=15_000, eval_every=250, epsilon=1.0, learning_rate=0.5, stop_at_optimum=True
+        )
         assert result.score == result.optimum == 100.0, (seed, result.evaluations[-3:])
         assert env().exact_score(result.policy) == 100.0  # the policy is a plain act_fn
 
@@ -312,10 +337,14 @@ def test_qldt_learns_exactly_like_joint_q_learning(env_id: str, budget: int, eve
     greedy policy differs along the way (with ``epsilon=1`` it even sees the same samples).
     """
     evaluations = {
-        name: [learner(lambda: make(env_id), seed=seed, budget=budget, epsilon=epsilon, learning_rate=0.5,
-                       eval_every=every).evaluations for seed in range(2)]
+        name: [
+            learner(
+                lambda: make(env_id), seed=seed, budget=budget, epsilon=epsilon, learning_rate=0.5, eval_every=every
+            ).evaluations
+            for seed in range(2)
+        ]
         for name, learner in LEARNERS.items()
-    }  # fmt: skip
+    }
     assert evaluations["qldt"] == evaluations["joint"]
     assert evaluations["transformed"] != evaluations["joint"]
 

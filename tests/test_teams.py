@@ -143,8 +143,12 @@ def test_random_others_play_valid_actions_only_in_every_path(mask_in):
         played = [(t, step) for env in envs for t, step in enumerate(env.received)]
         assert len(played) >= 5  # the path played
         # each episode of the toy lasts 5 real steps: step t of the env's history is step t % 5 of an episode
-        return [(t, a) for t, step in played for a, action in step.items()
-                if a != "a0" and action != (t % 5 + int(a[1:])) % 3]  # fmt: skip
+        return [
+            (t, a)
+            for t, step in played
+            for a, action in step.items()
+            if a != "a0" and action != (t % 5 + int(a[1:])) % 3
+        ]
 
     options = {"learners": ["a0"], "observation_mode": "dict"} if mask_in == "obs" else {"learners": ["a0"]}
     env = SequentialEnv(masked_toy(), **options)
@@ -186,8 +190,9 @@ def test_random_others_are_seeded_per_episode_alike_in_every_evaluation_path():
     episodes = [made[0].received[k * 3 : (k + 1) * 3] for k in range(4)]  # 3 real steps an episode
     made.clear()
     vec_env = make_sequential_vec_env(toy, n_envs=2, seed=0, options=options)
-    batched = evaluate_joint(JointPolicy(model, vec_env), vec_env, n_eval_episodes=4, seed=7,
-                             return_episode_rewards=True)  # fmt: skip
+    batched = evaluate_joint(
+        JointPolicy(model, vec_env), vec_env, n_eval_episodes=4, seed=7, return_episode_rewards=True
+    )
     # episode k is copy k % 2's in wave k // 2, reset with seed 7 + k, as episode k of the loop above
     waves = [env.received for env in made if env.received]  # the two copies (a probe env may be made too)
     assert len(waves) == 2

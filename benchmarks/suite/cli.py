@@ -17,17 +17,24 @@ from .training import run_task
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.suite", description=package.__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.suite",
+        description=package.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--scale", type=float, default=1.0, help="multiply every task's real-step budget")
     parser.add_argument("--log-folder", type=Path, default=Path("logs/suite"))
     parser.add_argument("--report", action="store_true", help="only gather the finished runs")
-    parser.add_argument("--conf", type=Path, default=None,
-                        help="zoo YAML file or folder (as seqmarl train -conf), e.g. an optuna study's "
-                             "best_hyperparams.yml; default: seqmarl's zoo_configs")  # fmt: skip
+    parser.add_argument(
+        "--conf",
+        type=Path,
+        default=None,
+        help="zoo YAML file or folder (as seqmarl train -conf), e.g. an optuna study's "
+        "best_hyperparams.yml; default: seqmarl's zoo_configs",
+    )
     parser.add_argument(
         "--timing",
         action="store_true",

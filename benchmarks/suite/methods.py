@@ -17,13 +17,34 @@ from seqmarl.zoo.hyperparams import load_entry_or_default
 
 from .tasks import Task
 
-METHODS = ("tppo", "tppo-paper", "tppo-attention", "tdqn", "shared", "shared-team", "shared-id", "shared-bootstrap",
-           "tppo-terminal", "tppo-team", "noshare", "distilled")  # fmt: skip
-METHOD_NAMES = {"tppo": "T-PPO", "tppo-paper": "T-PPO (paper)", "tppo-attention": "T-PPO + attention",
-                "tdqn": "T-DQN", "shared": "shared PPO (SuperSuit)", "shared-team": "shared PPO, team reward",
-                "shared-id": "shared PPO + agent id", "shared-bootstrap": "shared PPO, time limits bootstrapped",
-                "tppo-terminal": "T-PPO, time limits terminal", "tppo-team": "T-PPO, team credit",
-                "noshare": "T-PPO, no shared actions", "distilled": "distilled T-PPO"}  # fmt: skip
+METHODS = (
+    "tppo",
+    "tppo-paper",
+    "tppo-attention",
+    "tdqn",
+    "shared",
+    "shared-team",
+    "shared-id",
+    "shared-bootstrap",
+    "tppo-terminal",
+    "tppo-team",
+    "noshare",
+    "distilled",
+)
+METHOD_NAMES = {
+    "tppo": "T-PPO",
+    "tppo-paper": "T-PPO (paper)",
+    "tppo-attention": "T-PPO + attention",
+    "tdqn": "T-DQN",
+    "shared": "shared PPO (SuperSuit)",
+    "shared-team": "shared PPO, team reward",
+    "shared-id": "shared PPO + agent id",
+    "shared-bootstrap": "shared PPO, time limits bootstrapped",
+    "tppo-terminal": "T-PPO, time limits terminal",
+    "tppo-team": "T-PPO, team credit",
+    "noshare": "T-PPO, no shared actions",
+    "distilled": "distilled T-PPO",
+}
 #: the methods that train through seqmarl (the shared route aside) with the entry's network, no extractor
 SEQMARL_MLP = ("tppo", "tppo-paper", "tppo-attention", "tppo-terminal", "tppo-team", "noshare")
 
@@ -104,20 +125,31 @@ def seqmarl_algo(method: str, task: Task) -> tuple[str, dict[str, Any]]:
         overrides["policy_kwargs"] = network  # MLP, whatever extractor the zoo entry names
         if method == "tppo-attention":
             extractor_kwargs = written.get("features_extractor_kwargs") if is_attention(written) else None
-            overrides["policy_kwargs"] = {**network, "features_extractor_class": AgentAttentionExtractor,
-                                          **({"features_extractor_kwargs": extractor_kwargs} if extractor_kwargs
-                                             else {})}  # fmt: skip
+            overrides["policy_kwargs"] = {
+                **network,
+                "features_extractor_class": AgentAttentionExtractor,
+                **({"features_extractor_kwargs": extractor_kwargs} if extractor_kwargs else {}),
+            }
             overrides["agent_id"] = True  # the extractor's queries are made from the acting agent's id
     if method == "noshare":
         overrides["share_actions"] = False
     if method == "tppo-paper":  # Algorithm 1 with SB3's PPO: what the entry adds, taken out
-        overrides.update({"rollout_buffer_class": None, "rollout_buffer_kwargs": None, "agent_id": True,
-                          "share_actions": True, "order": "fixed", "include_state": False})  # fmt: skip
+        overrides.update(
+            {
+                "rollout_buffer_class": None,
+                "rollout_buffer_kwargs": None,
+                "agent_id": True,
+                "share_actions": True,
+                "order": "fixed",
+                "include_state": False,
+            }
+        )
     if method == "tppo-team":
         written = entry(algo, task.env_id)
         if not str(written.get("rollout_buffer_class", "")).endswith("IndividualCreditRolloutBuffer"):
-            raise ValueError(f"{task.env_id}: the zoo entry trains with the team credit already; tppo-team "
-                             "is the same run as tppo.")  # fmt: skip
+            raise ValueError(
+                f"{task.env_id}: the zoo entry trains with the team credit already; tppo-team is the same run as tppo."
+            )
         overrides["rollout_buffer_kwargs"] = {**(written.get("rollout_buffer_kwargs") or {}), "credit": "team"}
     return algo, overrides
 

@@ -43,19 +43,27 @@ def method_rows(folder: Path, mode: str, task: Task | None = None) -> dict[str, 
         wins = [e["win_rate"] for e in evaluations if e is not None and e.get("win_rate") is not None]
         walls = [r["train_wall_s"] / r["real_steps"] for r in results if "train_wall_s" in r]
         cpus = [r["train_cpu_s"] for r in results if "train_cpu_s" in r]
-        rows[method] = {"mean": float(np.mean(finals)), "std": float(np.std(finals)), "seeds": len(finals),
-                        "per_seed": finals, "win_rate": float(np.mean(wins)) if wins else None,
-                        "wall_ms_per_real_step": 1e3 * float(np.median(walls)) if walls else None,
-                        "train_cpu_s": float(np.median(cpus)) if cpus else None,
-                        "real_steps": results[0]["real_steps"], **seed_estimates(finals),
-                        "labels": sorted({r.get("label", UNLABELLED) for r in results})}  # fmt: skip
+        rows[method] = {
+            "mean": float(np.mean(finals)),
+            "std": float(np.std(finals)),
+            "seeds": len(finals),
+            "per_seed": finals,
+            "win_rate": float(np.mean(wins)) if wins else None,
+            "wall_ms_per_real_step": 1e3 * float(np.median(walls)) if walls else None,
+            "train_cpu_s": float(np.median(cpus)) if cpus else None,
+            "real_steps": results[0]["real_steps"],
+            **seed_estimates(finals),
+            "labels": sorted({r.get("label", UNLABELLED) for r in results}),
+        }
         # one configuration per method: seeds of different settings or budgets (in the fingerprint) must
         # not be pooled; the real steps trained overshoot the budget by a few where rounds end late
         for key in ("label", "config_fingerprint"):
             found = {str(r.get(key, "none recorded")) for r in results}
             if len(found) > 1:
-                raise ValueError(f"{folder / method}: its runs differ in {key} ({sorted(found)}); move the runs "
-                                 "of the other configuration away.")  # fmt: skip
+                raise ValueError(
+                    f"{folder / method}: its runs differ in {key} ({sorted(found)}); move the runs "
+                    "of the other configuration away."
+                )
     # the paper's T-PPO is the shipped one where every shipped run recorded no addition
     if "tppo" in rows and "tppo-paper" not in rows and rows["tppo"]["labels"] == ["T-PPO"]:
         rows["tppo-paper"] = {**rows["tppo"], "same_runs_as": "tppo"}
@@ -67,8 +75,11 @@ def improvements(rows: dict[str, Any], zoo: str) -> dict[str, Any]:
     against the shared route (``improvement``, ``tppo_vs_shared``; empty without the zoo T-PPO)."""
     if zoo not in rows:
         return {}
-    found = {m: probability_of_improvement(rows[zoo]["per_seed"], row["per_seed"]) for m, row in rows.items()
-             if m not in (zoo, "distilled") and row.get("same_runs_as") != zoo}  # fmt: skip
+    found = {
+        m: probability_of_improvement(rows[zoo]["per_seed"], row["per_seed"])
+        for m, row in rows.items()
+        if m not in (zoo, "distilled") and row.get("same_runs_as") != zoo
+    }
     return {"improvement": found, **({"tppo_vs_shared": found["shared"]["verdict"]} if "shared" in found else {})}
 
 
@@ -84,8 +95,11 @@ def compare(folder: Path, rows: dict[str, Any], zoo: str, random: float | None, 
     if zoo in rows and "distilled" in rows:
         gap = rows[zoo]["mean"] - rows["distilled"]["mean"]
         span = rows[zoo]["mean"] - (random or 0.0)
-        episodes = [r for p in sorted((folder / zoo).glob("*/result.json"))
-                    for r in (final_of(json.loads(p.read_text()), mode) or {}).get("returns", [])]  # fmt: skip
+        episodes = [
+            r
+            for p in sorted((folder / zoo).glob("*/result.json"))
+            for r in (final_of(json.loads(p.read_text()), mode) or {}).get("returns", [])
+        ]
         resolution = 2 * float(np.std(episodes) / np.sqrt(len(episodes))) if episodes else 0.0
         # normalised by T-PPO's gain over random: undefined where T-PPO is not above random by more
         # than two standard errors of its mean return (RWARE: one delivery in 15 episodes), where the
@@ -146,10 +160,16 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
             continue
         mode, other = task.eval_policy, "stochastic" if task.eval_policy == "greedy" else "greedy"
         rows = method_rows(folder, mode, task)
-        entry: dict[str, Any] = {"env_id": task.env_id, "team_reward": task.team_reward, "eval_policy": mode,
-                                 "labels": {m: method_label(m, task) for m in METHODS},  # updated from the runs
-                                 "methods": rows, "shared_wrappers": list(task.shared_wrappers), "note": task.note,
-                                 "runs": str(folder)}  # fmt: skip
+        entry: dict[str, Any] = {
+            "env_id": task.env_id,
+            "team_reward": task.team_reward,
+            "eval_policy": mode,
+            "labels": {m: method_label(m, task) for m in METHODS},  # updated from the runs
+            "methods": rows,
+            "shared_wrappers": list(task.shared_wrappers),
+            "note": task.note,
+            "runs": str(folder),
+        }
         for method, row in rows.items():  # the label each run recorded (its zoo entry may have changed since)
             entry["labels"][method] = row["labels"][0]
         entry["random"] = cached_random_return(folder, task)
@@ -157,8 +177,11 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
         entry.update(compare(folder, rows, zoo, entry["random"], mode))
         other_rows = method_rows(folder, other, task)
         if zoo in other_rows:  # runs older than the sampled evaluations have only the greedy one
-            entry["other"] = {"eval_policy": other, "methods": other_rows,
-                              **compare(folder, other_rows, zoo, entry["random"], other)}  # fmt: skip
+            entry["other"] = {
+                "eval_policy": other,
+                "methods": other_rows,
+                **compare(folder, other_rows, zoo, entry["random"], other),
+            }
         if zoo in rows and "shared" in rows:
             t, s = rows[zoo], rows["shared"]
             if t["wall_ms_per_real_step"] and s["wall_ms_per_real_step"]:  # from the training runs: noisy
@@ -168,8 +191,12 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
             entry["timing"] = timings[task_name]
         try:
             trained = [m for m in METHODS if m != "distilled" and (folder / m).is_dir()]  # distilled: one point
-            figure = plot_learning_curves(folder, out=figures / f"{task_name}.png", algos=trained,
-                                          title=f"{task_name}: {task.env_id} ({mode} evaluation)")  # fmt: skip
+            figure = plot_learning_curves(
+                folder,
+                out=figures / f"{task_name}.png",
+                algos=trained,
+                title=f"{task_name}: {task.env_id} ({mode} evaluation)",
+            )
             entry["figure"] = str(figure)
         except ValueError as exc:
             entry["figure"] = f"none: {exc}"
@@ -181,10 +208,13 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
     out.with_name(out.stem + "_diagnostics.md").write_text(markdown_table(table))
     write_csv(out.with_suffix(".csv"), headline_rows(table))  # the docs' results page reads both
     write_csv(out.with_name(out.stem + "_diagnostics.csv"), diagnostics_rows(table))
-    meta = {"command": command_line(), "python": platform.python_version(),
-            "machine": platform.machine(), "verdict_rule": VERDICT_RULE,
-            "real_steps": {k: next(iter(v["methods"].values()))["real_steps"]
-                           for k, v in table.items() if v["methods"]}}  # fmt: skip
+    meta = {
+        "command": command_line(),
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "verdict_rule": VERDICT_RULE,
+        "real_steps": {k: next(iter(v["methods"].values()))["real_steps"] for k, v in table.items() if v["methods"]},
+    }
     out.write_text(json.dumps({"meta": meta, "tasks": table, "aggregate": over_tasks}, indent=2))
     print(f"wrote {out}")
     return table
@@ -200,9 +230,13 @@ def aggregate_over_tasks(table: dict[str, Any], figures: Path) -> dict[str, Any]
     Scores are normalised per task from random (0) to the best headline method's mean (1); the
     seeds every method has on every task (the first ``k``) make the stratified bootstrap's runs.
     """
-    tasks = [name for name, entry in table.items()
-             if entry.get("random") is not None and all(m in entry["methods"] for m in HEADLINE)
-             and max(entry["methods"][m]["mean"] for m in HEADLINE) > entry["random"]]  # fmt: skip
+    tasks = [
+        name
+        for name, entry in table.items()
+        if entry.get("random") is not None
+        and all(m in entry["methods"] for m in HEADLINE)
+        and max(entry["methods"][m]["mean"] for m in HEADLINE) > entry["random"]
+    ]
     left_out = [name for name in table if name not in tasks]  # no paper column, no random baseline, or none above it
     if not tasks:
         return {"tasks": [], "left_out": left_out, "note": "no task has every headline method above a random baseline"}
@@ -216,13 +250,16 @@ def aggregate_over_tasks(table: dict[str, Any], figures: Path) -> dict[str, Any]
             columns.append(normalised(entry["methods"][method]["per_seed"][:seeds], entry["random"], best))
         matrices[method] = np.stack(columns, axis=1)
     labels = {"tppo-paper": "T-PPO (paper)", "tppo": "T-PPO as shipped", "shared": "shared PPO (SuperSuit)"}
-    result: dict[str, Any] = {"tasks": tasks, "left_out": left_out, "seeds": seeds,
-                              "normalisation": "random 0, best headline mean 1",
-                              "methods": aggregate(matrices)}  # fmt: skip
+    result: dict[str, Any] = {
+        "tasks": tasks,
+        "left_out": left_out,
+        "seeds": seeds,
+        "normalisation": "random 0, best headline mean 1",
+        "methods": aggregate(matrices),
+    }
     figure = figures / "aggregate.png"
     try:
-        result["figure"] = str(plot_aggregate(matrices, labels, figure,
-                                              f"{len(tasks)} tasks, {seeds} seeds each"))  # fmt: skip
+        result["figure"] = str(plot_aggregate(matrices, labels, figure, f"{len(tasks)} tasks, {seeds} seeds each"))
     except ImportError as exc:  # matplotlib missing where --report runs
         result["figure"] = f"none: {exc}"
     return result

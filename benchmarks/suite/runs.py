@@ -47,8 +47,9 @@ class Run:
 
     def keep_curve(self, evaluation: TeamEvalCallback) -> None:
         """The curve of a trained method: every evaluation of its callback, the final one last."""
-        for point in zip(evaluation.timesteps, evaluation.real_steps, evaluation.results, evaluation.ep_lengths,
-                         strict=True):  # fmt: skip
+        for point in zip(
+            evaluation.timesteps, evaluation.real_steps, evaluation.results, evaluation.ep_lengths, strict=True
+        ):
             self.record(*point)
 
     def save(self, result: dict[str, Any]) -> None:
@@ -56,9 +57,13 @@ class Run:
         if self.timesteps:
             # one value per evaluation (the mean of its episodes): curve points and the final
             # evaluation play different numbers of episodes (as TeamEvalCallback writes them then)
-            np.savez(self.path / EVALUATIONS_FILE, timesteps=np.array(self.timesteps),
-                     real_steps=np.array(self.real_steps), results=np.array([np.mean(r) for r in self.results]),
-                     ep_lengths=np.array([np.mean(n) for n in self.ep_lengths]))  # fmt: skip
+            np.savez(
+                self.path / EVALUATIONS_FILE,
+                timesteps=np.array(self.timesteps),
+                real_steps=np.array(self.real_steps),
+                results=np.array([np.mean(r) for r in self.results]),
+                ep_lengths=np.array([np.mean(n) for n in self.ep_lengths]),
+            )
         # seqmarl plot reads the env id from summary.json; result.json marks the run finished
         (self.path / "summary.json").write_text(json.dumps({"env": self.task_name, "algo": self.method}))
         (self.path / "result.json").write_text(json.dumps(result, indent=2))
@@ -69,7 +74,10 @@ def configuration(run: Run) -> dict[str, str]:
     (the YAML entry as merged with the method's overrides, env kwargs, budget, method): runs of one
     method that differ in it must not be pooled over seeds."""
     resolved = experiment(run.method, run.task)
-    text = json.dumps([resolved.config.raw, resolved.env_kwargs, run.task.real_steps, run.method], sort_keys=True,
-                      default=str)  # fmt: skip
-    return {"label": method_label(run.method, run.task),
-            "config_fingerprint": hashlib.sha1(text.encode()).hexdigest()[:12]}  # fmt: skip
+    text = json.dumps(
+        [resolved.config.raw, resolved.env_kwargs, run.task.real_steps, run.method], sort_keys=True, default=str
+    )
+    return {
+        "label": method_label(run.method, run.task),
+        "config_fingerprint": hashlib.sha1(text.encode()).hexdigest()[:12],
+    }

@@ -88,8 +88,12 @@ def seed_estimates(per_seed: Sequence[float]) -> dict[str, Any]:
             random_state=_state(),
         )
     ci = intervals["m"]
-    return {"mean": mean, "mean_ci": [float(ci[0, 0]), float(ci[1, 0])], "iqm": iqm,
-            "iqm_ci": [float(ci[0, 1]), float(ci[1, 1])]}  # fmt: skip
+    return {
+        "mean": mean,
+        "mean_ci": [float(ci[0, 0]), float(ci[1, 0])],
+        "iqm": iqm,
+        "iqm_ci": [float(ci[0, 1]), float(ci[1, 1])],
+    }
 
 
 def probability_of_improvement(x: Sequence[float], y: Sequence[float]) -> dict[str, Any]:
@@ -105,9 +109,12 @@ def probability_of_improvement(x: Sequence[float], y: Sequence[float]) -> dict[s
     b = np.asarray(y, dtype=np.float64).reshape(-1, 1)
     with _quiet():
         points, intervals = library.get_interval_estimates(
-            {"x,y": [a, b]}, metrics.probability_of_improvement, reps=REPS, confidence_interval_size=CONFIDENCE,
+            {"x,y": [a, b]},
+            metrics.probability_of_improvement,
+            reps=REPS,
+            confidence_interval_size=CONFIDENCE,
             random_state=_state(),
-        )  # fmt: skip
+        )
     low, high = (float(v) for v in np.ravel(intervals["x,y"]))
     p = float(points["x,y"])
     if len(a) < 2 or len(b) < 2 or (np.ptp(np.concatenate([a, b])) == 0):
@@ -115,8 +122,7 @@ def probability_of_improvement(x: Sequence[float], y: Sequence[float]) -> dict[s
     else:  # exact: every split of the pooled scores (252 for 5 + 5), ties included
         exact = stats.PermutationMethod(n_resamples=100_000, random_state=0)
         p_value = float(stats.mannwhitneyu(a.ravel(), b.ravel(), alternative="two-sided", method=exact).pvalue)
-    return {"p": p, "ci": [low, high], "p_value": p_value, "verdict": verdict(p, p_value),
-            "seeds": [len(a), len(b)]}  # fmt: skip
+    return {"p": p, "ci": [low, high], "p_value": p_value, "verdict": verdict(p, p_value), "seeds": [len(a), len(b)]}
 
 
 def verdict(p: float, p_value: float) -> str:
@@ -143,18 +149,30 @@ def aggregate(matrices: Mapping[str, np.ndarray]) -> dict[str, Any]:
     library, metrics = _rliable()
 
     def four(s: np.ndarray) -> np.ndarray:
-        return np.array([metrics.aggregate_iqm(s), metrics.aggregate_mean(s), metrics.aggregate_median(s),
-                         metrics.aggregate_optimality_gap(s)])  # fmt: skip
+        return np.array(
+            [
+                metrics.aggregate_iqm(s),
+                metrics.aggregate_mean(s),
+                metrics.aggregate_median(s),
+                metrics.aggregate_optimality_gap(s),
+            ]
+        )
 
     with _quiet():
         points, intervals = library.get_interval_estimates(
             dict(matrices), four, reps=REPS, confidence_interval_size=CONFIDENCE, random_state=_state()
         )
     names = ("iqm", "mean", "median", "optimality_gap")
-    return {method: {name: {"point": float(points[method][k]),
-                            "ci": [float(intervals[method][0, k]), float(intervals[method][1, k])]}
-                     for k, name in enumerate(names)}
-            for method in matrices}  # fmt: skip
+    return {
+        method: {
+            name: {
+                "point": float(points[method][k]),
+                "ci": [float(intervals[method][0, k]), float(intervals[method][1, k])],
+            }
+            for k, name in enumerate(names)
+        }
+        for method in matrices
+    }
 
 
 def plot_aggregate(matrices: Mapping[str, np.ndarray], labels: Mapping[str, str], out: Path, title: str) -> Path:
@@ -169,17 +187,26 @@ def plot_aggregate(matrices: Mapping[str, np.ndarray], labels: Mapping[str, str]
     named = {labels[m]: v for m, v in matrices.items()}
 
     def four(s: np.ndarray) -> np.ndarray:
-        return np.array([metrics.aggregate_iqm(s), metrics.aggregate_mean(s), metrics.aggregate_median(s),
-                         metrics.aggregate_optimality_gap(s)])  # fmt: skip
+        return np.array(
+            [
+                metrics.aggregate_iqm(s),
+                metrics.aggregate_mean(s),
+                metrics.aggregate_median(s),
+                metrics.aggregate_optimality_gap(s),
+            ]
+        )
 
     with _quiet():
         points, intervals = library.get_interval_estimates(
             named, four, reps=REPS, confidence_interval_size=CONFIDENCE, random_state=_state()
         )
     figure, _ = plot_utils.plot_interval_estimates(
-        points, intervals, metric_names=["IQM", "Mean", "Median", "Optimality gap"], algorithms=list(named),
+        points,
+        intervals,
+        metric_names=["IQM", "Mean", "Median", "Optimality gap"],
+        algorithms=list(named),
         xlabel="Normalised score (random 0, best method 1)",
-    )  # fmt: skip
+    )
     figure.suptitle(title, y=1.08)
     out.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(out, bbox_inches="tight", dpi=120)
@@ -188,8 +215,9 @@ def plot_aggregate(matrices: Mapping[str, np.ndarray], labels: Mapping[str, str]
     with _quiet():  # rliable's profile bootstrap takes no generator: the global one, seeded
         profiles, profile_cis = library.create_performance_profile(named, taus, reps=min(REPS, 2_000))
     fig, ax = plt.subplots(figsize=(6, 4))
-    plot_utils.plot_performance_profiles(profiles, taus, performance_profile_cis=profile_cis, ax=ax,
-                                         xlabel=r"Normalised score ($\tau$)")  # fmt: skip
+    plot_utils.plot_performance_profiles(
+        profiles, taus, performance_profile_cis=profile_cis, ax=ax, xlabel=r"Normalised score ($\tau$)"
+    )
     ax.legend(list(named), loc="lower left", fontsize=8)
     ax.set_title(title, fontsize=9)
     profile_out = out.with_name(out.stem + "_profiles.png")

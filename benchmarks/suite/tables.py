@@ -31,8 +31,15 @@ Table = tuple[list[str], list[list[str]]]
 
 def headline_rows(table: dict[str, Any]) -> Table:
     """The README's table: task, budget, random, the three headline methods, the verdict (rliable CIs)."""
-    header = ["task (evaluation)", "real steps", "random", "T-PPO (paper)", "T-PPO as shipped",
-              "shared PPO (SuperSuit)", "shipped vs shared: P(improvement) [95 % CI]"]  # fmt: skip
+    header = [
+        "task (evaluation)",
+        "real steps",
+        "random",
+        "T-PPO (paper)",
+        "T-PPO as shipped",
+        "shared PPO (SuperSuit)",
+        "shipped vs shared: P(improvement) [95 % CI]",
+    ]
     lines = []
     for name, entry in table.items():
         rows = entry["methods"]
@@ -40,30 +47,52 @@ def headline_rows(table: dict[str, Any]) -> Table:
         rand = "-" if entry.get("random") is None else f"{entry['random']:.3g}"
         zoo = entry.get("zoo_method", "tppo")  # the method the verdict compares
         shipped = entry.get("labels", {}).get(zoo, "T-PPO")
-        added = shipped.removeprefix("T-PPO + ") if shipped.startswith("T-PPO + ") else (
-            None if shipped == "T-PPO" else shipped)  # fmt: skip
+        added = (
+            shipped.removeprefix("T-PPO + ")
+            if shipped.startswith("T-PPO + ")
+            else (None if shipped == "T-PPO" else shipped)
+        )
         improvement = entry.get("improvement", {}).get("shared")
-        verdict_cell = "-" if improvement is None else (
-            f"**{improvement['verdict']}**: {improvement['p']:.2f} [{improvement['ci'][0]:.2f}, "
-            f"{improvement['ci'][1]:.2f}]")  # fmt: skip
-        lines.append([f"{name} ({entry.get('eval_policy', 'greedy')})", f"{real:,}", rand,
-                      _estimate_cell(rows.get("tppo-paper")),
-                      _estimate_cell(rows.get(zoo), added and (added if added == UNLABELLED else "+ " + added)),
-                      _estimate_cell(rows.get("shared")), verdict_cell])  # fmt: skip
+        verdict_cell = (
+            "-"
+            if improvement is None
+            else (
+                f"**{improvement['verdict']}**: {improvement['p']:.2f} [{improvement['ci'][0]:.2f}, "
+                f"{improvement['ci'][1]:.2f}]"
+            )
+        )
+        lines.append(
+            [
+                f"{name} ({entry.get('eval_policy', 'greedy')})",
+                f"{real:,}",
+                rand,
+                _estimate_cell(rows.get("tppo-paper")),
+                _estimate_cell(rows.get(zoo), added and (added if added == UNLABELLED else "+ " + added)),
+                _estimate_cell(rows.get("shared")),
+                verdict_cell,
+            ]
+        )
     return header, lines
 
 
 def headline_notes(over_tasks: dict[str, Any]) -> list[str]:
     """What the headline table's cells and verdicts mean, and the aggregate over tasks."""
-    notes = [VERDICT_RULE, "Cells: mean over seeds [95 % bootstrap CI of the mean] (rliable); the IQMs and every "
-             "method's row are in the JSON and in the diagnostics table."]  # fmt: skip
+    notes = [
+        VERDICT_RULE,
+        "Cells: mean over seeds [95 % bootstrap CI of the mean] (rliable); the IQMs and every "
+        "method's row are in the JSON and in the diagnostics table.",
+    ]
     methods = over_tasks.get("methods")
     if methods:
-        notes.append(f"Over {len(over_tasks['tasks'])} tasks ({', '.join(over_tasks['tasks'])}; "
-                     f"{over_tasks['seeds']} seeds each, normalised random 0 "
-                     "-> best headline mean 1), IQM [95 % CI]: " + "; ".join(
-                         f"{m}: {v['iqm']['point']:.2f} [{v['iqm']['ci'][0]:.2f}, {v['iqm']['ci'][1]:.2f}]"
-                         for m, v in methods.items()))  # fmt: skip
+        notes.append(
+            f"Over {len(over_tasks['tasks'])} tasks ({', '.join(over_tasks['tasks'])}; "
+            f"{over_tasks['seeds']} seeds each, normalised random 0 "
+            "-> best headline mean 1), IQM [95 % CI]: "
+            + "; ".join(
+                f"{m}: {v['iqm']['point']:.2f} [{v['iqm']['ci'][0]:.2f}, {v['iqm']['ci'][1]:.2f}]"
+                for m, v in methods.items()
+            )
+        )
     return notes
 
 
@@ -93,9 +122,16 @@ def diagnostics_rows(table: dict[str, Any]) -> Table:
     One line per task in its reported evaluation mode, and one below it in the other mode where
     it was measured (in italics). The cell of T-PPO as shipped names what its entry adds.
     """
-    header = ["task", "evaluation", "real steps", "random",
-              *["T-PPO as shipped" if m == "tppo" else METHOD_NAMES[m] for m in METHODS],
-              "shipped vs shared", "distilled gap", "wall ratio (same stepping / best stepping)"]  # fmt: skip
+    header = [
+        "task",
+        "evaluation",
+        "real steps",
+        "random",
+        *["T-PPO as shipped" if m == "tppo" else METHOD_NAMES[m] for m in METHODS],
+        "shipped vs shared",
+        "distilled gap",
+        "wall ratio (same stepping / best stepping)",
+    ]
     lines: list[list[str]] = []
     for task_name, entry in table.items():
         real = next(iter(entry["methods"].values()))["real_steps"] if entry["methods"] else 0
@@ -120,10 +156,26 @@ def diagnostics_rows(table: dict[str, Any]) -> Table:
                     cell += f" ({entry['labels']['tppo']})"
                 cells.append(cell)
             gap = view.get("distill_gap")
-            gap_cell = "-" if gap is None else (f"{100 * gap:.1f} %" + (
-                f" ± {100 * view['distill_gap_se']:.1f}" if "distill_gap_se" in view else ""))  # fmt: skip
-            lines.append([label, view.get("eval_policy", "greedy"), f"{real:,}", rand, *cells,
-                          view.get("tppo_vs_shared", "-"), gap_cell, ratio_cell])  # fmt: skip
+            gap_cell = (
+                "-"
+                if gap is None
+                else (
+                    f"{100 * gap:.1f} %"
+                    + (f" ± {100 * view['distill_gap_se']:.1f}" if "distill_gap_se" in view else "")
+                )
+            )
+            lines.append(
+                [
+                    label,
+                    view.get("eval_policy", "greedy"),
+                    f"{real:,}",
+                    rand,
+                    *cells,
+                    view.get("tppo_vs_shared", "-"),
+                    gap_cell,
+                    ratio_cell,
+                ]
+            )
     return header, lines
 
 

@@ -34,8 +34,9 @@ def timing(task_name: str, repeats: int, rollouts: int) -> dict[str, Any]:
     task = TASKS[task_name]
     with TemporaryDirectory() as tmp:
         methods = dict.fromkeys(["tppo", zoo_method(task), "shared"])  # MLP, the zoo entry's
-        trainers = {m: (build_seqmarl if m != "shared" else build_shared)(Run(Path(tmp), task_name, m, 0))
-                    for m in methods}  # fmt: skip
+        trainers = {
+            m: (build_seqmarl if m != "shared" else build_shared)(Run(Path(tmp), task_name, m, 0)) for m in methods
+        }
         if has_native_batch(task):  # like for like: T-PPO stepping env objects, as the shared route does
             trainers[OBJECTS] = build_seqmarl(Run(Path(tmp), task_name, zoo_method(task), 0), native_batch=False)
         per_step: dict[str, list[float]] = {m: [] for m in trainers}
@@ -56,10 +57,16 @@ def timing(task_name: str, repeats: int, rollouts: int) -> dict[str, Any]:
             trainer.vec_env.close()
     medians = {m: float(np.median(v)) for m, v in per_step.items()}
     zoo = zoo_method(TASKS[task_name])
-    return {"task": task_name, "method": zoo, "ms_per_real_step": {m: 1e3 * v for m, v in medians.items()},
-            "runs_ms": {m: [1e3 * x for x in v] for m, v in per_step.items()},
-            "ratio": medians[zoo] / medians["shared"], "ratio_mlp": medians["tppo"] / medians["shared"],
-            # same stepping: both step one env object per copy; `ratio` is each on its best stepping
-            "ratio_same_stepping": medians.get(OBJECTS, medians[zoo]) / medians["shared"],
-            "native_batch": has_native_batch(task),
-            "repeats": repeats, "rollouts": rollouts}  # fmt: skip
+    return {
+        "task": task_name,
+        "method": zoo,
+        "ms_per_real_step": {m: 1e3 * v for m, v in medians.items()},
+        "runs_ms": {m: [1e3 * x for x in v] for m, v in per_step.items()},
+        "ratio": medians[zoo] / medians["shared"],
+        "ratio_mlp": medians["tppo"] / medians["shared"],
+        # same stepping: both step one env object per copy; `ratio` is each on its best stepping
+        "ratio_same_stepping": medians.get(OBJECTS, medians[zoo]) / medians["shared"],
+        "native_batch": has_native_batch(task),
+        "repeats": repeats,
+        "rollouts": rollouts,
+    }

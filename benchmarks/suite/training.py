@@ -65,17 +65,25 @@ class Trainer:
         return self.evaluation.play(n_episodes, deterministic, model=self.model)
 
 
-def evaluation_callback(run: Run, env_fn: Callable[[], Any], options: SequentialOptions,
-                        **kwargs: Any) -> TeamEvalCallback:  # fmt: skip
+def evaluation_callback(
+    run: Run, env_fn: Callable[[], Any], options: SequentialOptions, **kwargs: Any
+) -> TeamEvalCallback:
     """The task's evaluations of a run: every ``real_steps / curve_points`` real steps (and the training
     stops at the budget), the final model in both modes. Its curve goes to the run folder with the
     result (:meth:`Run.save`): a folder holds a run's files once it has finished."""
     task = run.task
-    return TeamEvalCallback(env_fn, eval_freq=max(task.real_steps // task.curve_points, 1),
-                            n_eval_episodes=task.curve_episodes, seed=EVAL_SEED, options=options,
-                            deterministic=task.eval_policy == GREEDY,
-                            max_real_steps=task.real_steps, final_eval_episodes=task.eval_episodes,
-                            final_both_modes=True, **kwargs)  # fmt: skip
+    return TeamEvalCallback(
+        env_fn,
+        eval_freq=max(task.real_steps // task.curve_points, 1),
+        n_eval_episodes=task.curve_episodes,
+        seed=EVAL_SEED,
+        options=options,
+        deterministic=task.eval_policy == GREEDY,
+        max_real_steps=task.real_steps,
+        final_eval_episodes=task.eval_episodes,
+        final_both_modes=True,
+        **kwargs,
+    )
 
 
 def build_seqmarl(run: Run, native_batch: bool = True) -> Trainer:
@@ -88,8 +96,10 @@ def build_seqmarl(run: Run, native_batch: bool = True) -> Trainer:
     resolved = experiment(run.method, run.task)
     config = resolved.config
     if config.options.team_reward != run.task.team_reward:
-        raise ValueError(f"{run.task.env_id}: the zoo entry trains on the {config.options.team_reward!r} team "
-                         f"reward; the suite reports the {run.task.team_reward!r}: make them agree.")  # fmt: skip
+        raise ValueError(
+            f"{run.task.env_id}: the zoo entry trains on the {config.options.team_reward!r} team "
+            f"reward; the suite reports the {run.task.team_reward!r}: make them agree."
+        )
     vec_env = resolved.make_vec_env(run.seed, native_batch=native_batch)
     if run.method == "tppo-terminal":
         vec_env = TimeLimitAsTerminal(vec_env)
@@ -102,8 +112,16 @@ def build_seqmarl(run: Run, native_batch: bool = True) -> Trainer:
 
     info = {"algo": algo, "overrides": {k: str(v) for k, v in overrides.items()}, **configuration(run)}
     # real steps summed over the copies (the training env's counter; departures make rounds shorter)
-    return Trainer(model, vec_env, evaluation, lambda: int(sum(vec_env.get_attr("real_steps"))),
-                   len(evaluation.env.possible_agents), list(config.callbacks), info, save)  # fmt: skip
+    return Trainer(
+        model,
+        vec_env,
+        evaluation,
+        lambda: int(sum(vec_env.get_attr("real_steps"))),
+        len(evaluation.env.possible_agents),
+        list(config.callbacks),
+        info,
+        save,
+    )
 
 
 def build_shared(run: Run) -> Trainer:
@@ -135,8 +153,9 @@ def build_shared(run: Run) -> Trainer:
         episode_end_callback: Any,
     ) -> tuple[list[float], list[int]]:
         act = shared_policy_act(model, env, masked=masked, deterministic=deterministic)
-        return play_episodes(env, env.possible_agents, act, options, n_eval_episodes, seed, max_episode_steps,
-                             episode_end_callback)  # fmt: skip
+        return play_episodes(
+            env, env.possible_agents, act, options, n_eval_episodes, seed, max_episode_steps, episode_end_callback
+        )
 
     def eval_env() -> Any:
         return homogenize(resolved.make_env(), [w for w in wrappers if w != "black_death"])
@@ -153,16 +172,22 @@ def build_shared(run: Run) -> Trainer:
     kwargs["gamma"] = float(kwargs.get("gamma", 0.99)) ** n_agents
     kwargs["gae_lambda"] = float(kwargs.get("gae_lambda", 0.95)) ** n_agents
     kwargs["n_steps"] = max(int(kwargs.get("n_steps", 2048)) // n_agents, 1)
-    vec_env = VecMonitor(shared_policy_vec_env(env_fn, config.n_envs, wrappers,
-                                               time_limits=run.method == "shared-bootstrap"))  # fmt: skip
+    vec_env = VecMonitor(
+        shared_policy_vec_env(env_fn, config.n_envs, wrappers, time_limits=run.method == "shared-bootstrap")
+    )
     model = config.algo_class(env=vec_env, seed=run.seed, device="cpu", verbose=0, **kwargs)
     # T-PPO's own pieces stay with T-PPO: the shared route is SB3's PPO and its rollout buffer
     needed = tuple(getattr(config.model_kwargs.get("rollout_buffer_class"), "required_callbacks", ()))
     callbacks = [c for c in config.callbacks if not isinstance(c, needed)]
-    info = {"algo": run.task.algo, "n_steps": kwargs["n_steps"], "gamma": kwargs["gamma"],
-            "gae_lambda": kwargs["gae_lambda"], "wrappers": list(wrappers), **configuration(run)}  # fmt: skip
-    return Trainer(model, vec_env, evaluation, lambda: int(model.num_timesteps) // n_agents, n_agents, callbacks,
-                   info)  # fmt: skip
+    info = {
+        "algo": run.task.algo,
+        "n_steps": kwargs["n_steps"],
+        "gamma": kwargs["gamma"],
+        "gae_lambda": kwargs["gae_lambda"],
+        "wrappers": list(wrappers),
+        **configuration(run),
+    }
+    return Trainer(model, vec_env, evaluation, lambda: int(model.num_timesteps) // n_agents, n_agents, callbacks, info)
 
 
 def final_fields(finals: Mapping[str, Evaluation]) -> dict[str, Any]:
@@ -171,8 +196,12 @@ def final_fields(finals: Mapping[str, Evaluation]) -> dict[str, Any]:
 
     def fields(evaluation: Evaluation) -> dict[str, Any]:
         returns = evaluation.returns
-        return {"return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)), "returns": returns,
-                "win_rate": evaluation.win_rate}  # fmt: skip
+        return {
+            "return_mean": float(np.mean(returns)),
+            "return_std": float(np.std(returns)),
+            "returns": returns,
+            "win_rate": evaluation.win_rate,
+        }
 
     return {**fields(finals[GREEDY]), STOCHASTIC: fields(finals[STOCHASTIC])}
 
@@ -188,9 +217,16 @@ def train(run: Run, trainer: Trainer) -> dict[str, Any]:
         "train_wall_s": time.perf_counter() - wall - evaluation.eval_wall_s - evaluation.final_eval_wall_s,
         "train_cpu_s": time.process_time() - cpu - evaluation.eval_cpu_s - evaluation.final_eval_cpu_s,
     }
-    result.update({"real_steps": int(evaluation.real_steps_at_end), "sub_steps": int(trainer.model.num_timesteps),
-                   **final_fields(evaluation.final_results), "curve_eval_wall_s": evaluation.eval_wall_s,
-                   "n_agents": trainer.n_agents, **trainer.info})  # fmt: skip
+    result.update(
+        {
+            "real_steps": int(evaluation.real_steps_at_end),
+            "sub_steps": int(trainer.model.num_timesteps),
+            **final_fields(evaluation.final_results),
+            "curve_eval_wall_s": evaluation.eval_wall_s,
+            "n_agents": trainer.n_agents,
+            **trainer.info,
+        }
+    )
     trainer.vec_env.close()
     run.keep_curve(evaluation)
     if run.method in ("tppo", "tppo-attention") and trainer.save is not None:  # the teachers of `distilled`
@@ -221,20 +257,34 @@ def distill_tppo(run: Run, root: Path) -> dict[str, Any]:
 
     def evaluate(deterministic: bool) -> Evaluation:
         wins = WinRate()
-        returns, lengths = cast(tuple[list[float], list[int]], evaluate_decentralized(
-            policy, env_fn(), n_eval_episodes=run.task.eval_episodes, deterministic=deterministic, seed=EVAL_SEED,
-            return_episode_rewards=True, episode_end_callback=wins))  # fmt: skip
+        returns, lengths = cast(
+            tuple[list[float], list[int]],
+            evaluate_decentralized(
+                policy,
+                env_fn(),
+                n_eval_episodes=run.task.eval_episodes,
+                deterministic=deterministic,
+                seed=EVAL_SEED,
+                return_episode_rewards=True,
+                episode_end_callback=wins,
+            ),
+        )
         return Evaluation([float(r) for r in returns], [int(n) for n in lengths], wins.rate)
 
     finals = evaluate_both_modes(evaluate, EVAL_SEED)  # as TeamEvalCallback evaluates the teachers
     of_mode = finals[run.task.eval_policy]
     run.record(teacher["sub_steps"], teacher["real_steps"], of_mode.returns, of_mode.lengths)
-    return {"real_steps": teacher["real_steps"], **final_fields(finals), "distill_wall_s": distill_wall,
-            "distill_cpu_s": distill_cpu, "teacher": teacher_run.method,
-            "agreement": float(getattr(policy.info, "agreement", np.nan)),
-            "teacher_return_mean": teacher["return_mean"],
-            "teacher_return_mean_stochastic": (teacher.get(STOCHASTIC) or {}).get("return_mean"),
-            "settings": {k: str(v) for k, v in settings.items()}}  # fmt: skip
+    return {
+        "real_steps": teacher["real_steps"],
+        **final_fields(finals),
+        "distill_wall_s": distill_wall,
+        "distill_cpu_s": distill_cpu,
+        "teacher": teacher_run.method,
+        "agreement": float(getattr(policy.info, "agreement", np.nan)),
+        "teacher_return_mean": teacher["return_mean"],
+        "teacher_return_mean_stochastic": (teacher.get(STOCHASTIC) or {}).get("return_mean"),
+        "settings": {k: str(v) for k, v in settings.items()},
+    }
 
 
 def run_task(root: Path, task_name: str, methods: list[str], seeds: list[int]) -> None:
@@ -252,7 +302,10 @@ def run_task(root: Path, task_name: str, methods: list[str], seeds: list[int]) -
             else:
                 result = train(run, build_shared(run) if method.startswith("shared") else build_seqmarl(run))
             run.save(result)
-            shown = {k: round(v, 3) if isinstance(v, float) else v for k, v in result.items()
-                     if k in ("return_mean", "return_std", "win_rate", "train_wall_s", "real_steps")}  # fmt: skip
+            shown = {
+                k: round(v, 3) if isinstance(v, float) else v
+                for k, v in result.items()
+                if k in ("return_mean", "return_std", "win_rate", "train_wall_s", "real_steps")
+            }
             shown["stochastic_mean"] = round(result[STOCHASTIC]["return_mean"], 3)
             print(f"{task_name:22} {method:15} seed {seed}: {shown}", flush=True)

@@ -177,8 +177,11 @@ class JaxMarlEnvBatch(EnvBatch):
         key = (id(self.jax_env), tuple(self.agents), self._has_masks, self._battle, self._max_steps)
         compiled = _COMPILED.get(key)
         if compiled is None or compiled[0] is not self.jax_env:  # shared by batches of one env (see _ENVS)
-            compiled = (self.jax_env, jax.jit(partial(_step_copies, *rules, self._battle, self._max_steps)),
-                        jax.jit(partial(_reset_copies, *rules)))  # fmt: skip
+            compiled = (
+                self.jax_env,
+                jax.jit(partial(_step_copies, *rules, self._battle, self._max_steps)),
+                jax.jit(partial(_reset_copies, *rules)),
+            )
             _COMPILED[key] = compiled
         _, self._step_fn, self._reset_fn = compiled
         # a first reset gives the state pytree (and the world state's size); the copies' first

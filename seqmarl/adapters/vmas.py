@@ -30,8 +30,15 @@ from seqmarl.sequential.backends import BatchParallelEnv, EnvBatch, EnvSpec, Res
 DEFAULT_MAX_STEPS = 100
 
 
-def _make_vmas(scenario: Any, num_envs: int, device: str, continuous_actions: bool, max_steps: int | None,
-               seed: int | None, scenario_kwargs: dict[str, Any]) -> Any:  # fmt: skip
+def _make_vmas(
+    scenario: Any,
+    num_envs: int,
+    device: str,
+    continuous_actions: bool,
+    max_steps: int | None,
+    seed: int | None,
+    scenario_kwargs: dict[str, Any],
+) -> Any:
     try:
         import vmas
     except ImportError as error:  # pragma: no cover - depends on the environment

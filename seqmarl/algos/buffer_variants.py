@@ -28,8 +28,9 @@ class VariantRolloutBuffer(RolloutBuffer):
     #: callbacks the buffer needs while rollouts are collected (the zoo adds those an entry leaves out)
     required_callbacks: ClassVar[tuple[type[BaseCallback], ...]] = ()
 
-    def __new__(cls, buffer_size: int, observation_space: spaces.Space, action_space: spaces.Space, *args: Any,
-                **kwargs: Any) -> VariantRolloutBuffer:  # fmt: skip
+    def __new__(
+        cls, buffer_size: int, observation_space: spaces.Space, action_space: spaces.Space, *args: Any, **kwargs: Any
+    ) -> VariantRolloutBuffer:
         maskable = isinstance(action_space, spaces.Discrete | spaces.MultiDiscrete | spaces.MultiBinary)
         # only the root lists variants: a variant built directly stays itself
         variant = cls.__dict__.get("variants", {}).get((isinstance(observation_space, spaces.Dict), maskable))

@@ -82,8 +82,9 @@ class Collector:
             np.arange(rules.encoding_dim)[None, :] < rules.box_dims[:, None] if rules.kind == "box" else np.zeros(0)
         )
         # the real step of training and evaluation: the other team's actions, who is live
-        self._stepper = RealStepper(LocalEnvBatch([lambda env=env: env for env in self.envs]), joint.options,
-                                    self.encoder.agents)  # fmt: skip
+        self._stepper = RealStepper(
+            LocalEnvBatch([lambda env=env: env for env in self.envs]), joint.options, self.encoder.agents
+        )
         self._state: list[tuple[Any, Any, list[str]]] = []
         self._episode_ids: list[int] = []
         self._next_episode = 0
@@ -174,9 +175,9 @@ class Collector:
                     moved.append(behaviour({a: observations[index][a] for a in lives[index]}, infos[index]))
             copies = list(range(len(self.envs)))
             for index, step in zip(copies, self._stepper.step(copies, [dict(a) for a in moved]), strict=True):
-                self._state[index] = self._reset(index) if step.ended else (
-                    step.result.observations, step.result.infos, step.live
-                )  # fmt: skip
+                self._state[index] = (
+                    self._reset(index) if step.ended else (step.result.observations, step.result.infos, step.live)
+                )
             if progress is not None:
                 progress.update(int(labels.length.sum()))
         return Dataset(

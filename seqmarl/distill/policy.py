@@ -121,8 +121,15 @@ def evaluate_decentralized(
     def act(observations: Mapping[str, Any], infos: Mapping[str, Any], live: list[str]) -> dict[str, Any]:
         return policy.predict({a: observations[a] for a in live}, deterministic, infos=infos)
 
-    returns, lengths = play_episodes(par_env, policy.possible_agents, act, policy.options, n_eval_episodes, seed,
-                                     episode_end_callback=episode_end_callback)  # fmt: skip
+    returns, lengths = play_episodes(
+        par_env,
+        policy.possible_agents,
+        act,
+        policy.options,
+        n_eval_episodes,
+        seed,
+        episode_end_callback=episode_end_callback,
+    )
     if return_episode_rewards:
         return returns, lengths
     return float(np.mean(returns)), float(np.std(returns))

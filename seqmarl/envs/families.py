@@ -165,8 +165,17 @@ def _mamujoco(task: str, **kwargs: Any) -> ParallelEnv:
 
 
 def _mamujoco_tasks() -> list[str]:
-    return ["Ant-2x4", "Ant-4x2", "HalfCheetah-2x3", "HalfCheetah-6x1", "Hopper-3x1", "Humanoid-9|8",
-            "Swimmer-2x1", "Walker2d-2x3", "ManySegmentSwimmer-10x2"]  # fmt: skip
+    return [
+        "Ant-2x4",
+        "Ant-4x2",
+        "HalfCheetah-2x3",
+        "HalfCheetah-6x1",
+        "Hopper-3x1",
+        "Humanoid-9|8",
+        "Swimmer-2x1",
+        "Walker2d-2x3",
+        "ManySegmentSwimmer-10x2",
+    ]
 
 
 def _smax_maps() -> list[str]:

@@ -143,8 +143,14 @@ class EnvContract:
     def _where(real_step: int, copy: int) -> str:
         return f"{'at reset()' if real_step == 0 else f'at real env step {real_step}'} (env copy {copy})"
 
-    def _unknown_agent(self, agents: Sequence[str], observations: Mapping[str, Any],
-                       rewards: Mapping[str, Any] | None, real_step: int, copy: int) -> None:  # fmt: skip
+    def _unknown_agent(
+        self,
+        agents: Sequence[str],
+        observations: Mapping[str, Any],
+        rewards: Mapping[str, Any] | None,
+        real_step: int,
+        copy: int,
+    ) -> None:
         for what, names in (("agents", agents), ("observations", observations), ("rewards", rewards or ())):
             if not self.possible.issuperset(names):
                 unknown = sorted(set(names) - self.possible, key=str)
@@ -153,8 +159,9 @@ class EnvContract:
                     f"not one of possible_agents {self._order}: every agent an env can have must be in possible_agents."
                 )
 
-    def _check_value(self, agent: str, value: Any, observations: Mapping[str, Any], real_step: int, copy: int,
-                     full: bool) -> None:  # fmt: skip
+    def _check_value(
+        self, agent: str, value: Any, observations: Mapping[str, Any], real_step: int, copy: int, full: bool
+    ) -> None:
         where = self._where(real_step, copy)
         if agent not in observations:
             missing = [agent]

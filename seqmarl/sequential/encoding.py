@@ -120,8 +120,9 @@ class SequentialEncoder:
             if size > 0 or name == "observation":
                 parts[name] = (start, start + size)
                 start += size
-        self.observation_layout = ObservationLayout(self.n_agents, self.own_obs_dim, self.slot_dim, parts,
-                                                    observation_mode, self.image_shape)  # fmt: skip
+        self.observation_layout = ObservationLayout(
+            self.n_agents, self.own_obs_dim, self.slot_dim, parts, observation_mode, self.image_shape
+        )
         #: ``{part name: slice}`` of the flat observation
         self.layout: dict[str, slice] = self.observation_layout.slices
         self.obs_dim = start
@@ -408,8 +409,9 @@ class SequentialEncoder:
             )
         return encoder
 
-    def check_spaces(self, possible_agents: Sequence[str], observation_space: Any, action_space: Any,
-                     state_space: Any = None) -> None:  # fmt: skip
+    def check_spaces(
+        self, possible_agents: Sequence[str], observation_space: Any, action_space: Any, state_space: Any = None
+    ) -> None:
         """Check that an env has the agents and spaces this encoder was built for.
 
         :param possible_agents: the env's ``possible_agents``.

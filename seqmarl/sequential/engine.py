@@ -98,7 +98,6 @@ class TransformationAttributes:
         return self.encoder.n_agents
 
 
-
 class RoundEngine:
     """The sequential transformation of the envs of an :class:`EnvBatch`.
 
@@ -206,9 +205,11 @@ class RoundEngine:
         self._real_steps(ending.tolist(), outcome)
         pending = [i for i in range(n) if infos[i] is None] if len(ending) < n else []
         for i, name in zip(pending, rounds.acting_agents(np.asarray(pending, dtype=np.int64)), strict=True):
-            infos[i] = {"acting_agent": name, "TimeLimit.truncated": False} if self._time_limit_info else {
-                "acting_agent": name
-            }  # fmt: skip
+            infos[i] = (
+                {"acting_agent": name, "TimeLimit.truncated": False}
+                if self._time_limit_info
+                else {"acting_agent": name}
+            )
         return outcome
 
     def _real_steps(self, ending: list[int], outcome: StepOutcome) -> None:
@@ -218,9 +219,9 @@ class RoundEngine:
         still step.
         """
         packed = self.rounds.packed_joint_actions(ending) if self._pack else None
-        joints = JointActions.from_packed(*packed) if packed is not None else JointActions(
-            self.rounds.joint_actions(ending)
-        )  # fmt: skip
+        joints = (
+            JointActions.from_packed(*packed) if packed is not None else JointActions(self.rounds.joint_actions(ending))
+        )
         for positions, steps in self.stepper.step_parts(ending, joints):
             self._end_rounds([ending[p] for p in positions], [joints[p] for p in positions], steps, outcome)
 

@@ -169,8 +169,16 @@ class RealStepper:
             for joint, i in zip(joints, rows, strict=True):
                 latest = self._latest[i]
                 assert latest is not None, "reset() a copy before stepping it"
-                joint.update(other_actions(self.options, self._action_space, latest.agents, latest.observations,
-                                           latest.infos, self._others[i]))  # fmt: skip
+                joint.update(
+                    other_actions(
+                        self.options,
+                        self._action_space,
+                        latest.agents,
+                        latest.observations,
+                        latest.infos,
+                        self._others[i],
+                    )
+                )
             if isinstance(joints, JointActions):
                 joints.packed = None  # the packed form holds the learners' actions only
         parts = self.batch.step_parts(rows, joints, self.with_state)

@@ -132,8 +132,10 @@ def space_to_dict(space: spaces.Space) -> dict[str, Any]:
         return {"type": "Dict", "spaces": {key: space_to_dict(sub) for key, sub in space.spaces.items()}}
     if isinstance(space, spaces.Tuple):
         return {"type": "Tuple", "spaces": [space_to_dict(sub) for sub in space.spaces]}
-    raise TypeError(f"Cannot describe a {type(space).__name__} space; seqmarl saves Box, Discrete, MultiDiscrete, "
-                    "MultiBinary, Dict and Tuple spaces.")  # fmt: skip
+    raise TypeError(
+        f"Cannot describe a {type(space).__name__} space; seqmarl saves Box, Discrete, MultiDiscrete, "
+        "MultiBinary, Dict and Tuple spaces."
+    )
 
 
 def space_from_dict(data: dict[str, Any]) -> spaces.Space:

@@ -85,11 +85,15 @@ def sample_action(
             return (space.start + rng.integers(space.nvec)).astype(space.dtype)
         sizes = [int(n) for n in np.ravel(space.nvec)]
         if mask.size != sum(sizes):
-            raise ValueError(f"{agent}: the action mask has {mask.size} flags, expected {sum(sizes)} (one per "
-                             f"choice of each component of {space}).")  # fmt: skip
+            raise ValueError(
+                f"{agent}: the action mask has {mask.size} flags, expected {sum(sizes)} (one per "
+                f"choice of each component of {space})."
+            )
         parts = np.split(mask.ravel(), np.cumsum(sizes)[:-1])
-        choice = [_valid_choice(n, part, rng, f"{agent} (component {k})")
-                  for k, (n, part) in enumerate(zip(sizes, parts, strict=True))]  # fmt: skip
+        choice = [
+            _valid_choice(n, part, rng, f"{agent} (component {k})")
+            for k, (n, part) in enumerate(zip(sizes, parts, strict=True))
+        ]
         return (np.ravel(space.start) + np.array(choice)).reshape(space.shape).astype(space.dtype)
     if mask is not None:
         raise TypeError(f"{agent}: action masks are supported on Discrete and MultiDiscrete actions, not {space}.")
@@ -146,10 +150,13 @@ def other_actions(
     if not others:
         return {}
     if options.others == "random":  # valid actions only, as the learners are held to
-        return {a: sample_action(action_space(a), rng, env_action_mask(observations.get(a), infos.get(a)), a)
-                for a in others}  # fmt: skip
-    given = options.others({a: observations[a] for a in others if a in observations},
-                           {a: infos.get(a, {}) for a in others})  # fmt: skip
+        return {
+            a: sample_action(action_space(a), rng, env_action_mask(observations.get(a), infos.get(a)), a)
+            for a in others
+        }
+    given = options.others(
+        {a: observations[a] for a in others if a in observations}, {a: infos.get(a, {}) for a in others}
+    )
     missing = [a for a in others if a not in given]
     if missing:
         raise ValueError(

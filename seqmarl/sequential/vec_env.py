@@ -31,9 +31,19 @@ from seqmarl.sequential.workers import SubprocEnvBatch
 
 #: ``get_attr`` names answered by the vec env itself (as ``SequentialEnv`` would), not the PettingZoo env.
 _WRAPPER_ATTRIBUTES = frozenset(
-    {"encoder", "options", "n_agents", "observation_space", "action_space", "real_steps",
-     "acting_agent", "render_mode", "metadata", "action_masks"}
-)  # fmt: skip
+    {
+        "encoder",
+        "options",
+        "n_agents",
+        "observation_space",
+        "action_space",
+        "real_steps",
+        "acting_agent",
+        "render_mode",
+        "metadata",
+        "action_masks",
+    }
+)
 
 
 class SequentialVecEnv(TransformationAttributes, VecEnv):

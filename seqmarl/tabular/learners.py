@@ -264,9 +264,19 @@ def _train(
                 if stop_at_optimum:
                     break
     return LearningResult(
-        learner, seed, budget, steps, episodes, history[-1][1], evaluator.optimum, first, tuple(history),
-        evaluator.kind, table.size, policy,
-    )  # fmt: skip
+        learner,
+        seed,
+        budget,
+        steps,
+        episodes,
+        history[-1][1],
+        evaluator.optimum,
+        first,
+        tuple(history),
+        evaluator.kind,
+        table.size,
+        policy,
+    )
 
 
 _COMMON_PARAMS = """

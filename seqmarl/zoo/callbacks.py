@@ -434,9 +434,15 @@ class TeamEvalCallback(BaseCallback):
         greedy = self.deterministic if deterministic is None else deterministic
         wins = WinRate()
         if self.evaluate_fn is not None:
-            returns, lengths = self.evaluate_fn(model, self.env, n_eval_episodes=n, deterministic=greedy,
-                                                seed=self.seed, max_episode_steps=self.max_episode_steps,
-                                                episode_end_callback=wins)  # fmt: skip
+            returns, lengths = self.evaluate_fn(
+                model,
+                self.env,
+                n_eval_episodes=n,
+                deterministic=greedy,
+                seed=self.seed,
+                max_episode_steps=self.max_episode_steps,
+                episode_end_callback=wins,
+            )
         else:
             returns, lengths = cast(
                 EpisodeResults,

@@ -379,8 +379,12 @@ def run_training(
 
     start = time.perf_counter()
     try:
-        model.learn(total, callback=all_callbacks, progress_bar=flags.progress_bar,
-                    reset_num_timesteps=flags.initial_model is None)
+        model.learn(
+            total,
+            callback=all_callbacks,
+            progress_bar=flags.progress_bar,
+            reset_num_timesteps=flags.initial_model is None,
+        )
     finally:
         train_env.close()
     wall = time.perf_counter() - start
@@ -394,8 +398,15 @@ def run_training(
     if not interrupted:
         mean, std = cast(
             "tuple[float, float]",
-            evaluate_joint(policy, game, n_eval_episodes=flags.eval_episodes, deterministic=flags.eval_deterministic,
-                           seed=seed, max_episode_steps=flags.max_episode_steps, episode_end_callback=wins),
+            evaluate_joint(
+                policy,
+                game,
+                n_eval_episodes=flags.eval_episodes,
+                deterministic=flags.eval_deterministic,
+                seed=seed,
+                max_episode_steps=flags.max_episode_steps,
+                episode_end_callback=wins,
+            ),
         )
     summary: dict[str, Any] = {
         "algo": config.algo,

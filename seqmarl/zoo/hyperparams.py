@@ -58,9 +58,16 @@ ALGOS: dict[str, type[BaseAlgorithm]] = {
 }
 
 SEQMARL_KEYS = (
-    "n_timesteps", "n_envs", "env_kwargs", "marl_gamma", "marl_gae_lambda", "callbacks", "parallel_wrappers", "distill",
+    "n_timesteps",
+    "n_envs",
+    "env_kwargs",
+    "marl_gamma",
+    "marl_gae_lambda",
+    "callbacks",
+    "parallel_wrappers",
+    "distill",
     *SequentialOptions.keys(),
-)  # fmt: skip
+)
 
 
 class MissingEntryError(ValueError):

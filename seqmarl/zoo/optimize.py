@@ -249,20 +249,35 @@ def objective_fn(settings: SearchSettings) -> Any:
     probe.close()
 
     def objective(trial: optuna.Trial) -> float:
-        sampled = sampler(trial, n_actions, config.n_envs, {"n_agents": n_agents, "n_timesteps": n_timesteps,
-                                                             "rollout_buffer_class": entry_buffer})  # fmt: skip
+        sampled = sampler(
+            trial,
+            n_actions,
+            config.n_envs,
+            {"n_agents": n_agents, "n_timesteps": n_timesteps, "rollout_buffer_class": entry_buffer},
+        )
         hyperparams = {**settings.overrides, **sampled}
         if "callbacks" in settings.overrides and "callbacks" in sampled:  # -params callbacks run too
             hyperparams["callbacks"] = [*settings.overrides["callbacks"], *sampled["callbacks"]]
         trial.set_user_attr("hyperparams", hyperparams)
         try:
-            trial_experiment = Experiment.resolve(settings.algo, settings.env_id, hyperparams, settings.env_kwargs,
-                                                  settings.config_dir)  # fmt: skip
-            flags = TrainingFlags(seed=settings.seed, n_timesteps=n_timesteps, eval_freq=eval_freq,
-                                  eval_episodes=settings.eval_episodes, eval_deterministic=settings.eval_deterministic,
-                                  device=settings.device)  # fmt: skip
-            result = run_training(trial_experiment, None, flags, eval_callback_cls=TrialEvalCallback,
-                                  eval_callback_kwargs={"trial": trial})  # fmt: skip
+            trial_experiment = Experiment.resolve(
+                settings.algo, settings.env_id, hyperparams, settings.env_kwargs, settings.config_dir
+            )
+            flags = TrainingFlags(
+                seed=settings.seed,
+                n_timesteps=n_timesteps,
+                eval_freq=eval_freq,
+                eval_episodes=settings.eval_episodes,
+                eval_deterministic=settings.eval_deterministic,
+                device=settings.device,
+            )
+            result = run_training(
+                trial_experiment,
+                None,
+                flags,
+                eval_callback_cls=TrialEvalCallback,
+                eval_callback_kwargs={"trial": trial},
+            )
         except UsageError as exc:
             # A sampled combination the algorithm refuses: not a result, not a crash of the study.
             trial.set_user_attr("pruned_because", str(exc))
