@@ -140,27 +140,30 @@ def normalised(scores: Sequence[float], random: float, best: float) -> np.ndarra
     return (np.asarray(scores, dtype=np.float64) - random) / span
 
 
+def _four_metrics(scores: np.ndarray) -> np.ndarray:
+    """IQM, mean, median and optimality gap of a ``(seeds, tasks)`` score matrix (rliable's)."""
+    _, metrics = _rliable()
+    return np.array(
+        [
+            metrics.aggregate_iqm(scores),
+            metrics.aggregate_mean(scores),
+            metrics.aggregate_median(scores),
+            metrics.aggregate_optimality_gap(scores),
+        ]
+    )
+
+
 def aggregate(matrices: Mapping[str, np.ndarray]) -> dict[str, Any]:
     """IQM, mean, median and optimality gap over tasks, with stratified-bootstrap 95 % CIs.
 
     :param matrices: per method, normalised scores of shape ``(seeds, tasks)`` (the same tasks and
         seeds for every method).
     """
-    library, metrics = _rliable()
-
-    def four(s: np.ndarray) -> np.ndarray:
-        return np.array(
-            [
-                metrics.aggregate_iqm(s),
-                metrics.aggregate_mean(s),
-                metrics.aggregate_median(s),
-                metrics.aggregate_optimality_gap(s),
-            ]
-        )
+    library, _ = _rliable()
 
     with _quiet():
         points, intervals = library.get_interval_estimates(
-            dict(matrices), four, reps=REPS, confidence_interval_size=CONFIDENCE, random_state=_state()
+            dict(matrices), _four_metrics, reps=REPS, confidence_interval_size=CONFIDENCE, random_state=_state()
         )
     names = ("iqm", "mean", "median", "optimality_gap")
     return {
@@ -183,22 +186,12 @@ def plot_aggregate(matrices: Mapping[str, np.ndarray], labels: Mapping[str, str]
     import matplotlib.pyplot as plt
     from rliable import plot_utils
 
-    library, metrics = _rliable()
+    library, _ = _rliable()
     named = {labels[m]: v for m, v in matrices.items()}
-
-    def four(s: np.ndarray) -> np.ndarray:
-        return np.array(
-            [
-                metrics.aggregate_iqm(s),
-                metrics.aggregate_mean(s),
-                metrics.aggregate_median(s),
-                metrics.aggregate_optimality_gap(s),
-            ]
-        )
 
     with _quiet():
         points, intervals = library.get_interval_estimates(
-            named, four, reps=REPS, confidence_interval_size=CONFIDENCE, random_state=_state()
+            named, _four_metrics, reps=REPS, confidence_interval_size=CONFIDENCE, random_state=_state()
         )
     figure, _ = plot_utils.plot_interval_estimates(
         points,
