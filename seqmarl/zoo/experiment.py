@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
 
+import numpy as np
 import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
@@ -25,7 +26,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 
 from seqmarl.envs import make
 from seqmarl.envs.families import NATIVE_BATCHES, make_family_batch
-from seqmarl.evaluation import MAX_EPISODE_STEPS, ExactlyScorable, WinRate, evaluate_joint, exact_score
+from seqmarl.evaluation import MAX_EPISODE_STEPS, ExactlyScorable, exact_score
 from seqmarl.joint import JointPolicy, read_policy_entry
 from seqmarl.sequential.backends import EnvBatch
 from seqmarl.sequential.contract import ContractLevel
@@ -33,7 +34,7 @@ from seqmarl.sequential.parallel import as_parallel_env
 from seqmarl.sequential.serialization import import_object
 from seqmarl.sequential.teams import learner_agents
 from seqmarl.sequential.vec_env import SequentialVecEnv, make_sequential_vec_env
-from seqmarl.zoo.callbacks import PolicyCheckpointCallback, TeamEvalCallback
+from seqmarl.zoo.callbacks import GREEDY, STOCHASTIC, Evaluation, PolicyCheckpointCallback, TeamEvalCallback
 from seqmarl.zoo.errors import UsageError
 from seqmarl.zoo.hyperparams import (
     ExperimentConfig,
@@ -392,33 +393,21 @@ def run_training(
 
     game = experiment.make_env()
     policy = JointPolicy(model, game, config.options)
-    wins = WinRate()
-    mean: float | None = None
-    std: float | None = None
-    if not interrupted:
-        mean, std = cast(
-            "tuple[float, float]",
-            evaluate_joint(
-                policy,
-                game,
-                n_eval_episodes=flags.eval_episodes,
-                deterministic=flags.eval_deterministic,
-                seed=seed,
-                max_episode_steps=flags.max_episode_steps,
-                episode_end_callback=wins,
-            ),
-        )
+    final: Evaluation | None = None
+    if not interrupted:  # the callback's evaluation of the final model, in the mode of the flags
+        mode = GREEDY if flags.eval_deterministic else STOCHASTIC
+        final = evaluation.final_results.get(mode) or evaluation.play(deterministic=flags.eval_deterministic)
     summary: dict[str, Any] = {
         "algo": config.algo,
         "env": experiment.env_id,
         "seed": seed,
         "sub_steps": int(model.num_timesteps),
         "real_steps": evaluation.real_steps_at_end,
-        "team_return_mean": mean,
-        "team_return_std": std,
+        "team_return_mean": None if final is None else final.mean,
+        "team_return_std": None if final is None else float(np.std(final.returns)),
         "eval_episodes": flags.eval_episodes,
         "best_eval_score": evaluation.best_score,
-        **({} if wins.rate is None else {"win_rate": wins.rate}),
+        **({} if final is None or final.win_rate is None else {"win_rate": final.win_rate}),
         "wall_time_s": round(wall, 2),
         "interrupted": interrupted,
     }
