@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import shutil
 import signal
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, TypeVar, cast
 
 import yaml
 
@@ -18,6 +20,8 @@ from seqmarl.zoo.errors import UsageError
 from seqmarl.zoo.experiment import Experiment, TrainingFlags, make_env, run_training, wrappers_of
 from seqmarl.zoo.interrupt import Interruption
 from seqmarl.zoo.run_folder import RunFolder, write_text
+
+T = TypeVar("T")
 
 
 class Interrupted(Exception):
@@ -43,6 +47,16 @@ def _print(summary: dict[str, Any]) -> None:
     print(json.dumps(summary, indent=2))
 
 
+def from_flags(settings: Callable[..., T], args: argparse.Namespace, **given: Any) -> T:
+    """A settings dataclass (:class:`TrainingFlags`, ``SearchSettings``) from the command line.
+
+    Each field takes the flag of its name; ``given`` sets the fields whose flag is named or
+    parsed otherwise (``env_id`` is ``--env``, ``eval_deterministic`` is ``not --eval-stochastic``).
+    """
+    names = {field.name for field in dataclasses.fields(cast(Any, settings))}
+    return settings(**{name: getattr(args, name) for name in names if hasattr(args, name)} | given)
+
+
 def train(args: argparse.Namespace) -> None:
     env_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
     overrides = parse_key_values(args.params, "-params")
@@ -55,20 +69,11 @@ def train(args: argparse.Namespace) -> None:
         raise UsageError(f"-i {args.trained_agent}: no such file (a saved model or checkpoint zip).")
     # the env id, the YAML and its keys, before a run folder is created
     experiment = Experiment.resolve(args.algo, args.env, overrides, env_kwargs, args.conf, warn=_warning)
-    flags = TrainingFlags(
-        seed=args.seed,
-        n_timesteps=args.n_timesteps,
-        eval_freq=args.eval_freq,
-        eval_episodes=args.eval_episodes,
+    flags = from_flags(
+        TrainingFlags,
+        args,
         eval_deterministic=not args.eval_stochastic,
-        max_episode_steps=args.max_episode_steps,
-        save_freq=args.save_freq,
-        vec_env=args.vec_env,
-        n_workers=args.n_workers,
-        check_env=args.check_env,
         initial_model=args.trained_agent,
-        device=args.device,
-        verbose=args.verbose,
         progress_bar=args.progress,
     )
     new_folders = [p for p in (Path(args.log_folder) / args.algo, Path(args.log_folder)) if not p.exists()]
@@ -109,29 +114,16 @@ def optimize(args: argparse.Namespace, env_kwargs: dict[str, Any], overrides: di
     except ImportError as exc:
         raise UsageError(f'-optimize needs optuna ({exc.name} is missing): pip install "seqmarl[optuna]"') from exc
     make_env(args.env, env_kwargs)
-    settings = SearchSettings(
-        algo=args.algo,
+    settings = from_flags(
+        SearchSettings,
+        args,
         env_id=args.env,
-        log_folder=args.log_folder,
-        n_trials=args.n_trials,
-        n_jobs=args.n_jobs,
-        sampler=args.sampler,
-        pruner=args.pruner,
-        n_evaluations=args.n_evaluations,
-        study_name=args.study_name,
-        storage=args.storage,
-        max_total_trials=args.max_total_trials,
         n_timesteps=args.n_timesteps if args.n_timesteps > 0 else None,
-        seed=args.seed,
-        n_startup_trials=args.n_startup_trials,
-        eval_episodes=args.eval_episodes,
         eval_deterministic=not args.eval_stochastic,
         overrides=overrides,
         env_kwargs=env_kwargs,
         config_dir=args.conf,
-        device=args.device,
         verbose=max(1, args.verbose),
-        heartbeat_interval=args.heartbeat_interval,
     )
     run_search(settings)
 
