@@ -105,6 +105,7 @@ class JointPolicy:
         self.model = model
         self.encoder = encoder
         self.options = resolved
+        self._agent_set = frozenset(encoder.agents)
         self._uses_masks = "action_masks" in inspect.signature(model.predict).parameters
         self._rng = np.random.default_rng(checks.seed("seed", seed))
 
@@ -141,6 +142,8 @@ class JointPolicy:
                 raise ValueError(f"{name} has {len(values)} entries for {n} observation dicts.")
         if self.encoder.includes_state and states is None:
             raise ValueError("This policy observes the global state: pass state=env.state().")
+        if self.options.learners is None and not all(self._agent_set.issuperset(obs.keys()) for obs in observations):
+            raise ValueError(self._observation_mismatch(observations))  # agents it would silently skip
         if orders is None:
             given = [None] * n if agents is None else list(agents)
             lives = [
@@ -149,8 +152,36 @@ class JointPolicy:
             ]
             orders = [self.options.draw_order(live, self._rng) for live in lives]
         rounds = RoundBatch(self.encoder, n)
-        rounds.begin(range(n), [list(order) for order in orders], observations, list(infos or [None] * n), states)
+        try:
+            rounds.begin(range(n), [list(order) for order in orders], observations, list(infos or [None] * n), states)
+        except ValueError as exc:  # e.g. numpy's reshape error for observations of another env
+            mismatch = self._observation_mismatch(observations)
+            if mismatch is None:
+                raise
+            raise ValueError(mismatch) from exc
         return rounds
+
+    def _observation_mismatch(self, observations: Sequence[Mapping[str, Any]]) -> str | None:
+        """What makes observation dicts unfit for this policy (other agents, or other shapes), if anything."""
+        expected = list(self.encoder.agents)
+        for observation in observations:
+            names = list(observation)
+            if self.options.learners is None and any(a not in expected for a in names):
+                return (
+                    f"The observations are of the agents {names}, but this policy acts for {expected} "
+                    f"({len(expected)} agents): use the env (and agent count) the policy was trained on."
+                )
+            for agent in expected:
+                space = self.encoder.observation_spaces.get(agent)
+                if agent not in observation or not isinstance(space, spaces.Box):
+                    continue
+                shape = np.shape(observation[agent])
+                if shape != space.shape:
+                    return (
+                        f"Agent {agent!r}'s observation has shape {shape}, but this policy was trained with "
+                        f"{space.shape} (its agents: {expected}): use the env (and agent count) it was trained on."
+                    )
+        return None
 
     def play_rounds(self, rounds: RoundBatch, deterministic: bool = True) -> None:
         """Complete the rounds, querying the model once per sub-step for all unfinished ones.
@@ -380,6 +411,9 @@ def check_env_matches(env: Any, encoder: SequentialEncoder, options: SequentialO
     parts = sequential_parts(env)
     if parts is not None:
         other, other_options = parts
+        # the agents and spaces first: another env is named as such, not as another option
+        spaces_of = other.observation_spaces, other.actions.agent_spaces
+        encoder.check_spaces(other.agents, spaces_of[0].__getitem__, spaces_of[1].__getitem__)
         for name in SequentialOptions.keys():
             if getattr(other_options, name) != getattr(options, name):
                 raise ValueError(
@@ -387,8 +421,6 @@ def check_env_matches(env: Any, encoder: SequentialEncoder, options: SequentialO
                     f"trained with {name}={getattr(options, name)!r}: wrap it with the policy's options "
                     "(policy.options) or pass the PettingZoo env."
                 )
-        spaces_of = other.observation_spaces, other.actions.agent_spaces
-        encoder.check_spaces(other.agents, spaces_of[0].__getitem__, spaces_of[1].__getitem__)
         return
     par_env = as_parallel_env(env)
     agents = learner_agents(par_env.possible_agents, options)  # a team: the policy's agents are the learners

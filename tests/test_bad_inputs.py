@@ -5,6 +5,7 @@ cases assert exit code 2, one line on stderr and no run folder left behind."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import zipfile
@@ -29,7 +30,7 @@ from seqmarl import (
     make_sequential_vec_env,
 )
 from seqmarl.envs import make
-from seqmarl.zoo.hyperparams import load_config
+from seqmarl.zoo.hyperparams import load_config, load_entry_or_default
 from tests.helpers import ToyEnv
 
 
@@ -402,6 +403,41 @@ CASES = {
         ValueError,
         "order must be",
     ),
+    "a YAML key typo": (
+        lambda tmp: load_config("ppo", "x", config_dir=write_config(tmp, "x:\n  nsteps: 8\n")),
+        ValueError,
+        r"\(entry 'x' of .*ppo\.yml\)\. Did you mean 'n_steps' for 'nsteps'\?",
+    ),
+    "an override typo is not blamed on the file": (
+        lambda tmp: load_config(
+            "ppo", "x", overrides={"nsteps": 8}, config_dir=write_config(tmp, "x:\n  n_steps: 8\n")
+        ),
+        ValueError,
+        r"PPO does not accept \['nsteps'\] \(given as overrides \(-params\)\)\. Did you mean 'n_steps'",
+    ),
+    "an id without its version": (
+        lambda tmp: load_entry_or_default("ppo", "lbf/Foraging-8x8-2p-3f"),
+        ValueError,
+        r"an id without its version; pass --env lbf/Foraging-8x8-2p-3f-v3",
+    ),
+    "observations of another agent count": (
+        lambda tmp: JointPolicy(model_of(SequentialEnv(ToyEnv())), ToyEnv()).predict(ToyEnv(n_agents=4).reset()[0]),
+        ValueError,
+        r"agents \['a0', 'a1', 'a2', 'a3'\], but this policy acts for \['a0', 'a1', 'a2'\] \(3 agents\)",
+    ),
+    "observations of another shape": (
+        lambda tmp: JointPolicy(model_of(SequentialEnv(ToyEnv())), ToyEnv()).predict(
+            {a: np.zeros(5, np.float32) for a in ("a0", "a1", "a2")}
+        ),
+        ValueError,
+        r"Agent 'a0'.s observation has shape \(5,\), but this policy was trained with \(2,\) "
+        r"\(its agents: \['a0', 'a1', 'a2'\]\)",
+    ),
+    "an import path that is no env factory": (
+        lambda tmp: make("tests.helpers:nothing_here"),
+        ValueError,
+        "nothing_here",
+    ),
 }
 
 
@@ -417,9 +453,14 @@ def test_the_catalogue_is_broad():
 
 
 # ---------------------------------------------------------------------- the command line
+ROOT = Path(__file__).resolve().parents[1]
+
+
 def cli(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
+    # the repository on the path: `--env tests.helpers:ToyEnv` imports from it
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
     return subprocess.run(
-        [sys.executable, "-m", "seqmarl", *args], cwd=tmp_path, capture_output=True, text=True, timeout=300
+        [sys.executable, "-m", "seqmarl", *args], cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env
     )
 
 
@@ -434,7 +475,39 @@ CLI_CASES = {
     "a missing model to continue": (["train", "--env", "matrix-climbing", "-i", "nope.zip"], "no such file"),
     "negative workers": (["train", "--env", "matrix-climbing", "--n-workers", "-1"], "--n-workers must be at least 0"),
     "nothing to enjoy": (["enjoy", "--env", "matrix-climbing"], "No runs of ppo"),
+    "no timesteps": (
+        ["train", "--env", "matrix-climbing", "-n", "0"],
+        "-n must be a positive number of timesteps, got 0 (omit it for the entry's n_timesteps)",
+    ),
+    "negative timesteps": (["train", "--env", "matrix-climbing", "-n", "-5"], "-n must be a positive number"),
+    "negative timesteps of a search": (
+        ["train", "--env", "matrix-climbing", "-n", "-5", "-optimize"],
+        "-n must be a positive number",
+    ),
+    "a learner that is no agent": (
+        ["train", "--env", "matrix-climbing", "-params", "learners:['red_9']"],
+        "learners ['red_9'] are not agents of the env; its possible_agents are ['player_0', 'player_1']",
+    ),
+    "an id without its version": (
+        ["train", "--env", "lbf/Foraging-8x8-2p-3f"],
+        "pass --env lbf/Foraging-8x8-2p-3f-v3",
+    ),
+    "a -params typo": (
+        ["train", "--env", "matrix-climbing", "-params", "nsteps:8"],
+        "(given as overrides (-params)). Did you mean 'n_steps' for 'nsteps'?",
+    ),
+    "a turn-based AEC env": (
+        ["train", "--env", "tests.test_bad_inputs:turn_based_env"],
+        "is a turn-based PettingZoo AEC env",
+    ),
 }
+
+
+def turn_based_env():
+    """A PettingZoo AEC env whose agents take turns (not parallelizable): PettingZoo's tic-tac-toe."""
+    from pettingzoo.classic import tictactoe_v3
+
+    return tictactoe_v3.env()
 
 
 @pytest.mark.parametrize("name", sorted(CLI_CASES))
@@ -458,3 +531,114 @@ def test_enjoy_of_a_corrupted_model_says_what_else_to_load(tmp_path):
     assert "matrix-climbing.zip is not a readable saved model" in line and "--load-best" in line
     best = cli(tmp_path, "enjoy", "--env", "matrix-climbing", "--load-best")
     assert best.returncode == 0 and json.loads(best.stdout)["model"] == "best"
+
+
+def test_an_unknown_mamujoco_partition_is_one_line_with_the_closest(tmp_path):
+    pytest.importorskip("gymnasium_robotics")
+    result = cli(tmp_path, "train", "--env", "mamujoco/HalfCheetah-6x2")
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
+    # (gymnasium-robotics and MuJoCo print lines of their own when imported; ours is the last)
+    line = result.stderr.strip().splitlines()[-1]
+    assert "Unknown mamujoco task 'HalfCheetah-6x2'" in line and "'mamujoco/HalfCheetah-6x1'" in line, line
+    assert not (tmp_path / "logs").exists()
+
+
+def test_a_misspelt_vmas_kwarg_is_refused_not_ignored(tmp_path):
+    pytest.importorskip("vmas")
+    with pytest.raises(TypeError, match=r"\{'n_agent': 4\} passed but not used by the scenario"):
+        make("vmas/balance", n_agent=4)
+    result = cli(tmp_path, "train", "--env", "vmas/balance", "--env-kwargs", "n_agent:4")
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
+    line = result.stderr.strip().splitlines()[-1]
+    assert "Cannot build env 'vmas/balance' with env_kwargs {'n_agent': 4}" in line and "spelling" in line, line
+    assert not (tmp_path / "logs").exists()
+
+
+def test_the_mpe2_rename_warning_is_one_line_once_per_command_and_reads_the_right_way(tmp_path):
+    pytest.importorskip("mpe2")
+    from seqmarl.envs.families import _submodules
+
+    installed = [v for v in ("simple_spread_v3", "simple_spread_v4") if v in _submodules("mpe2")]
+    if len(installed) != 1:
+        pytest.skip("needs an mpe2 with one of simple_spread_v3 / _v4")
+    (name,) = installed
+    requested = "simple_spread_v3" if name.endswith("v4") else "simple_spread_v4"
+    small = ["n_envs:1", "n_steps:32", "batch_size:32"]
+    result = cli(
+        tmp_path,
+        "train",
+        "--env",
+        f"mpe2/{requested}",
+        "-n",
+        "32",
+        "--eval-freq",
+        "0",
+        "--eval-episodes",
+        "1",
+        "-params",
+        *small,
+    )
+    assert result.returncode == 0, result.stderr
+    warned = [line for line in result.stderr.splitlines() if "is named" in line]
+    newer = "a newer" if name.endswith("v4") else "an older"
+    assert warned == [
+        f"seqmarl: warning: mpe2/{requested} is named {name} in the installed ({newer}) mpe2: "
+        f"building mpe2/{name}. (UserWarning)"
+    ], result.stderr
+
+
+def test_a_model_in_another_env_is_blamed_on_the_env_and_continuing_counts_both_runs(tmp_path):
+    small = ["-params", "n_envs:1", "n_steps:32", "batch_size:32", "order:random"]
+    first = cli(
+        tmp_path,
+        "train",
+        "--env",
+        "tests.helpers:ToyEnv",
+        "-n",
+        "64",
+        "--eval-freq",
+        "0",
+        "--eval-episodes",
+        "1",
+        *small,
+    )
+    assert first.returncode == 0, first.stderr
+    (run,) = (tmp_path / "logs" / "ppo").iterdir()
+    (model,) = (p for p in run.glob("*.zip") if p.name != "best_model.zip")
+    before = json.loads((run / "summary.json").read_text())
+
+    # enjoy with 4 agents: the env is wrong, not the file (no "--load-best")
+    enjoyed = cli(tmp_path, "enjoy", "--env", "tests.helpers:ToyEnv", "--env-kwargs", "n_agents:4")
+    assert enjoyed.returncode == 2, enjoyed.stderr
+    (line,) = enjoyed.stderr.strip().splitlines()
+    assert "differ from the policy's" in line and "config.yml" in line and "--load-best" not in line, line
+
+    # continued in an env of other agents and options: the agents are named, not an option
+    other = cli(tmp_path, "train", "--env", "tests.helpers:ToyEnv", "--env-kwargs", "n_agents:2", "-i", str(model))
+    assert other.returncode == 2, other.stderr
+    line = other.stderr.strip().splitlines()[-1]
+    assert "The env's agents ['a0', 'a1'] differ from the policy's ['a0', 'a1', 'a2']" in line, line
+    assert "order" not in line, line
+
+    # continued in its own env: this run's sub-steps and real steps, and the totals over both runs
+    again = cli(
+        tmp_path,
+        "train",
+        "--env",
+        "tests.helpers:ToyEnv",
+        "-n",
+        "64",
+        "--eval-freq",
+        "0",
+        "--eval-episodes",
+        "1",
+        "-i",
+        str(model),
+        *small,
+    )
+    assert again.returncode == 0, again.stderr
+    (second,) = (p for p in (tmp_path / "logs" / "ppo").iterdir() if p != run)
+    summary = json.loads((second / "summary.json").read_text())
+    assert summary["sub_steps"] == 64 and summary["sub_steps_total"] == before["sub_steps"] + 64
+    assert 0 < summary["real_steps"] <= 64
+    assert summary["real_steps_total"] == before["real_steps"] + summary["real_steps"]

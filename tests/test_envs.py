@@ -400,3 +400,13 @@ def test_missing_mpe2_says_how_to_install(monkeypatch: pytest.MonkeyPatch) -> No
     with pytest.raises(ImportError, match=r'pip install "seqmarl\[mpe2\]"'):
         make("mpe2/simple_spread_v3")
     assert not any(env_id.startswith("mpe2/") for env_id in registered_ids())
+
+
+def test_make_takes_the_import_paths_of_the_cli() -> None:
+    # as `seqmarl train --env package.module:factory`
+    assert make("tests.helpers:ToyEnv", n_agents=2).possible_agents == ["a0", "a1"]
+    with pytest.raises(ValueError, match=r"tests\.helpers"):
+        make("tests.helpers:NoSuchFactory")
+    pytest.importorskip("pettingzoo.classic.tictactoe_v3")
+    with pytest.raises(ValueError, match="is a turn-based PettingZoo AEC env"):  # AEC envs go by aec_to_parallel
+        make("pettingzoo.classic.tictactoe_v3:env")

@@ -9,7 +9,7 @@ from pettingzoo.test import parallel_api_test
 from stable_baselines3 import PPO
 
 from seqmarl import SequentialEnv, evaluate_joint
-from seqmarl.envs import make
+from seqmarl.envs import families, make
 from seqmarl.sequential.serialization import import_object
 
 FAMILY_IDS = {
@@ -48,11 +48,17 @@ def test_unknown_tasks_suggest_the_closest_and_missing_packages_name_the_extra(m
         make("lbf/Foraging-8x8-2p-3f-v3")
 
 
-def test_a_renamed_version_is_built_with_a_warning():
+def test_a_renamed_version_is_built_with_a_warning(monkeypatch):
     pytest.importorskip("pymunk")
-    with pytest.warns(UserWarning, match="has cooperative_pong_v6, not cooperative_pong_v5"):
+    monkeypatch.setattr(families, "_RENAMES_WARNED", set())  # warned once per process: not yet here
+    match = r"butterfly/cooperative_pong_v5 is named cooperative_pong_v6 in the installed \(a newer\) pettingzoo"
+    with pytest.warns(UserWarning, match=match):
         env = make("butterfly/cooperative_pong_v5")
     assert env.metadata["name"] == "cooperative_pong_v6"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        make("butterfly/cooperative_pong_v5").close()
+    assert not [w for w in caught if "is named" in str(w.message)]  # once, not once per env built
 
 
 def test_mamujoco_state_without_a_state_space_and_its_import_path():

@@ -24,7 +24,7 @@ def help_text(command: str | None) -> str:
     previous = os.environ.get("COLUMNS")
     os.environ["COLUMNS"] = WIDTH
     try:
-        parser = seqmarl.cli.build_parser(seqmarl.cli.__doc__)
+        parser = seqmarl.cli.build_parser()
         if command is None:
             return parser.format_help()
         for action in parser._actions:

@@ -18,6 +18,7 @@ all copies finish their rounds together and the simulator steps the whole batch 
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -43,17 +44,25 @@ def _make_vmas(
         import vmas
     except ImportError as error:  # pragma: no cover - depends on the environment
         raise ImportError("The VMAS adapter needs the vmas package: pip install vmas") from error
-    return vmas.make_env(
-        scenario,
-        num_envs=num_envs,
-        device=device,
-        continuous_actions=continuous_actions,
-        max_steps=max_steps,
-        seed=seed,
-        dict_spaces=True,
-        terminated_truncated=True,
-        **scenario_kwargs,
-    )
+    with warnings.catch_warnings():
+        # VMAS only warns about scenario kwargs its scenario does not read (a misspelt `n_agent` would
+        # silently train the default number of agents): refuse them
+        warnings.filterwarnings("error", message=r"Scenario kwargs: .* passed but not used by the scenario")
+        try:
+            return vmas.make_env(
+                scenario,
+                num_envs=num_envs,
+                device=device,
+                continuous_actions=continuous_actions,
+                max_steps=max_steps,
+                seed=seed,
+                dict_spaces=True,
+                terminated_truncated=True,
+                **scenario_kwargs,
+            )
+        except UserWarning as exc:
+            unused = str(exc).split(" This will")[0]
+            raise TypeError(f"{unused} (VMAS ignores them; check their spelling).") from None
 
 
 def to_gymnasium(space: Any) -> spaces.Space:

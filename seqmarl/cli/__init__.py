@@ -13,9 +13,12 @@ returns a PettingZoo env. Mistakes in the input are reported in one line, with e
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import os
 import sys
+import warnings
+from typing import Any
 
 from seqmarl.cli.commands import Interrupted
 from seqmarl.cli.parser import build_parser
@@ -29,8 +32,19 @@ def main(argv: list[str] | None = None) -> int:
     # `python -m seqmarl` finds modules in the current folder; so does the `seqmarl` script
     if os.getcwd() not in sys.path and "" not in sys.path:
         sys.path.insert(0, os.getcwd())
-    parser = build_parser(__doc__)
+    parser = build_parser()
     args = parser.parse_args(argv)
+    with warnings.catch_warnings():  # restores showwarning when main() returns (tests call it in-process)
+        warnings.showwarning = _one_line_warning
+        return _run(args)
+
+
+def _one_line_warning(message: Warning | str, category: type[Warning], *args: Any, **kwargs: Any) -> None:
+    """A warning as one line on stderr (not Python's two, with the source line that raised it)."""
+    print(f"seqmarl: warning: {' '.join(str(message).split())} ({category.__name__})", file=sys.stderr)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         for module in getattr(args, "gym_packages", None) or []:
             try:

@@ -15,7 +15,7 @@ from typing import Any, TypeVar, cast
 import yaml
 
 from seqmarl.envs import MatrixGame
-from seqmarl.joint import JointPolicy
+from seqmarl.joint import JointPolicy, check_env_matches
 from seqmarl.zoo.errors import UsageError
 from seqmarl.zoo.experiment import Experiment, TrainingFlags, make_env, run_training, wrappers_of
 from seqmarl.zoo.interrupt import Interruption
@@ -60,11 +60,11 @@ def from_flags(settings: Callable[..., T], args: argparse.Namespace, **given: An
 def train(args: argparse.Namespace) -> None:
     env_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
     overrides = parse_key_values(args.params, "-params")
+    # what can be refused is refused before a run folder is created
+    check_budgets(args)
     if args.optimize:
         optimize(args, env_kwargs, overrides)
         return
-    # what can be refused is refused before a run folder is created
-    check_budgets(args)
     if args.trained_agent is not None and not Path(args.trained_agent).is_file():
         raise UsageError(f"-i {args.trained_agent}: no such file (a saved model or checkpoint zip).")
     # the env id, the YAML and its keys, before a run folder is created
@@ -93,7 +93,8 @@ def train(args: argparse.Namespace) -> None:
     print(f"saved to {run.path}")
     if interruption.requested:
         name = signal.Signals(interruption.signal).name if interruption.signal else "a signal"
-        raise Interrupted(f"{name}: training stopped at {result.summary['sub_steps']} timesteps; saved to {run.path}")
+        steps = result.summary.get("sub_steps_total", result.summary["sub_steps"])  # cumulative, with -i
+        raise Interrupted(f"{name}: training stopped at {steps} timesteps; saved to {run.path}")
 
 
 def _warning(line: str) -> None:
@@ -102,6 +103,10 @@ def _warning(line: str) -> None:
 
 def check_budgets(args: argparse.Namespace) -> None:
     """Budgets and counts that cannot work, refused with the value and the fix."""
+    if args.n_timesteps is not None and args.n_timesteps <= 0:
+        raise UsageError(
+            f"-n must be a positive number of timesteps, got {args.n_timesteps} (omit it for the entry's n_timesteps)."
+        )
     for flag, value, low in (("--eval-episodes", args.eval_episodes, 1), ("--n-workers", args.n_workers, 0)):
         if value < low:
             raise UsageError(f"{flag} must be at least {low}, got {value}.")
@@ -118,7 +123,7 @@ def optimize(args: argparse.Namespace, env_kwargs: dict[str, Any], overrides: di
         SearchSettings,
         args,
         env_id=args.env,
-        n_timesteps=args.n_timesteps if args.n_timesteps > 0 else None,
+        n_timesteps=args.n_timesteps,
         eval_deterministic=not args.eval_stochastic,
         overrides=overrides,
         env_kwargs=env_kwargs,
@@ -140,10 +145,20 @@ def _load_run(args: argparse.Namespace) -> tuple[RunFolder, JointPolicy, dict[st
         raise UsageError(f"No model at {path}: {run.alternatives(path)}")
     config = run.read_config()
     env_kwargs = {**(config.get("env_kwargs") or {}), **parse_key_values(args.env_kwargs, "--env-kwargs")}
+    env = make_env(args.env, env_kwargs, wrappers_of(config))
     try:
-        policy = JointPolicy.load(path, env=make_env(args.env, env_kwargs, wrappers_of(config)), device=args.device)
-    except ValueError as exc:
+        policy = JointPolicy.load(path, device=args.device)
+    except ValueError as exc:  # the file: another saved model of the run may do
         raise UsageError(f"{exc} ({run.alternatives(path)})") from exc
+    try:
+        check_env_matches(env, policy.encoder, policy.options)
+    except ValueError as exc:  # the env: every model of the run was trained on the same one
+        raise UsageError(
+            f"{path} does not fit the env {args.env!r} with env_kwargs {env_kwargs}: {exc} Build the env "
+            f"the run was trained on (its env_kwargs are in {run.path / 'config.yml'}; --env-kwargs overrides them)."
+        ) from exc
+    finally:
+        env.close()
     return run, policy, env_kwargs
 
 

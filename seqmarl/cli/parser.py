@@ -19,18 +19,34 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--algo", default="ppo", choices=sorted(ALGOS))
+    p.add_argument(
+        "--algo",
+        default="ppo",
+        choices=sorted(ALGOS),
+        help="algorithm; its hyperparameters come from zoo_configs/<algo>.yml (default: %(default)s)",
+    )
     p.add_argument(
         "--env",
         default="matrix-multitask",
         help=f"env id ({', '.join(i for i in registered_ids() if i.startswith('matrix'))}, "
-        "<family>/<task> such as mpe2/simple_spread_v3 or smax/3m, or package.module:factory)",
+        "<family>/<task> such as mpe2/simple_spread_v3 or smax/3m, or package.module:factory; "
+        "default: %(default)s)",
     )
-    p.add_argument("-f", "--log-folder", default="logs")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--verbose", type=int, default=0)
+    p.add_argument(
+        "-f", "--log-folder", default="logs", help="runs are <log-folder>/<algo>/<env>_<N>/ (default: %(default)s)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="random seed of the model and the envs (default: %(default)s)")
+    p.add_argument(
+        "--env-kwargs",
+        nargs="*",
+        default=[],
+        metavar="KEY:VALUE",
+        help="keyword arguments of the env factory, values parsed as YAML (e.g. N:3)",
+    )
+    p.add_argument("--device", default="cpu", help="torch device of the model (default: %(default)s)")
+    p.add_argument(
+        "--verbose", type=int, default=0, help="SB3 verbosity: 0 quiet, 1 training logs (default: %(default)s)"
+    )
     p.add_argument(
         "--gym-packages",
         nargs="*",
@@ -53,20 +69,71 @@ def _add_run_choice(p: argparse.ArgumentParser) -> None:
     choice.add_argument("--load-checkpoint", type=int, default=None, metavar="N", help="the checkpoint at N timesteps")
 
 
+#: what ``seqmarl --help`` prints above the commands: plain text, as a terminal shows it
+DESCRIPTION = """\
+seqmarl command line (also python -m seqmarl), with rl-baselines3-zoo's flag names.
+
+    seqmarl train   --algo ppo --env matrix-multitask            # train from zoo_configs/ppo.yml
+    seqmarl train   --algo ppo --env matrix-climbing -optimize --n-trials 20   # optuna search
+    seqmarl enjoy   --algo ppo --env matrix-multitask            # evaluate the latest run
+    seqmarl distill --algo ppo --env matrix-multitask            # decentralized policies of it
+    seqmarl plot    -f logs                                       # learning curves (+ heatmaps)
+
+Runs are written to <log-folder>/<algo>/<env>_<N>/ ("/" and ":" in the env id become "-"; N is
+one more than the highest run number there). Env ids are the ones of seqmarl.envs.make or any
+import path package.module:factory that returns a PettingZoo env. Mistakes in the input are
+reported in one line, with exit code 2. Run "seqmarl <command> --help" for a command's flags.
+"""
+
+
 def build_parser(description: str | None = None) -> argparse.ArgumentParser:
-    """The parser of every command; ``args.func(args)`` runs the chosen one."""
-    parser = _Parser(prog="seqmarl", description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
-    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    """The parser of every command; ``args.func(args)`` runs the chosen one.
+
+    :param description: the text above the commands in ``seqmarl --help`` (default:
+        :data:`DESCRIPTION`, plain text).
+    """
+    parser = _Parser(
+        prog="seqmarl",
+        description=DESCRIPTION if description is None else description,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    commands = parser.add_subparsers(
+        dest="command", required=True, parser_class=_Parser, metavar="COMMAND", help="one of:"
+    )
 
     p = commands.add_parser("train", help="train a sequential learner (or search its hyperparameters)")
     _add_common(p)
-    p.add_argument("-n", "--n-timesteps", type=int, default=-1, help="SB3 timesteps (sub-steps); default: config")
-    p.add_argument("-params", "--hyperparams", dest="params", nargs="*", default=[], metavar="KEY:VALUE")
+    p.add_argument(
+        "-n",
+        "--n-timesteps",
+        type=int,
+        default=None,
+        help="SB3 timesteps (sub-steps); default: the entry's n_timesteps",
+    )
+    p.add_argument(
+        "-params",
+        "--hyperparams",
+        dest="params",
+        nargs="*",
+        default=[],
+        metavar="KEY:VALUE",
+        help="override keys of the YAML entry, values parsed as YAML (e.g. n_steps:256)",
+    )
     p.add_argument("-conf", "--conf-file", dest="conf", default=None, help="a YAML file or a folder of <algo>.yml")
-    p.add_argument("--vec-env", default="sequential", choices=["sequential", "dummy", "subproc"])
+    p.add_argument(
+        "--vec-env",
+        default="sequential",
+        choices=["sequential", "dummy", "subproc"],
+        help="SequentialVecEnv, or SB3's DummyVecEnv / SubprocVecEnv of SequentialEnv copies (default: %(default)s)",
+    )
     p.add_argument("--n-workers", type=int, default=0, help="worker processes of --vec-env sequential")
     p.add_argument("--eval-freq", type=int, default=1000, help="real env steps between evaluations (<=0: end only)")
-    p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=10,
+        help="episodes per evaluation in the original env (default: %(default)s)",
+    )
     p.add_argument(
         "--eval-stochastic",
         action="store_true",
@@ -80,14 +147,29 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
         "--check-env", action="store_true", help="check every observation against its space (space.contains)"
     )
     search = p.add_argument_group("hyperparameter search (optuna)")
-    search.add_argument("-optimize", "--optimize-hyperparameters", dest="optimize", action="store_true")
+    search.add_argument(
+        "-optimize",
+        "--optimize-hyperparameters",
+        dest="optimize",
+        action="store_true",
+        help="run an optuna search instead of one training",
+    )
     search.add_argument("--n-trials", type=int, default=10, help="trials of this worker")
     search.add_argument("--n-jobs", type=int, default=1, help="trials at once in this process")
-    search.add_argument("--sampler", default="tpe", choices=["tpe", "random"])
-    search.add_argument("--pruner", default="median", choices=["median", "halving", "none"])
+    search.add_argument(
+        "--sampler", default="tpe", choices=["tpe", "random"], help="optuna sampler (default: %(default)s)"
+    )
+    search.add_argument(
+        "--pruner", default="median", choices=["median", "halving", "none"], help="optuna pruner (default: %(default)s)"
+    )
     search.add_argument("--n-evaluations", type=int, default=4, help="evaluations (pruning points) per trial")
-    search.add_argument("--n-startup-trials", type=int, default=5)
-    search.add_argument("--study-name", default=None)
+    search.add_argument(
+        "--n-startup-trials",
+        type=int,
+        default=5,
+        help="random trials before the sampler and the pruner start (default: %(default)s)",
+    )
+    search.add_argument("--study-name", default=None, help="optuna study name (default: <algo>-<env>)")
     search.add_argument("--storage", default=None, help="*.log journal file or database URL (default: SQLite)")
     search.add_argument("--max-total-trials", type=int, default=None, help="finished trials of all workers")
     search.add_argument(
@@ -102,7 +184,7 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
     p = commands.add_parser("enjoy", help="evaluate a trained run in the original env")
     _add_common(p)
     _add_run_choice(p)
-    p.add_argument("--n-episodes", type=int, default=10)
+    p.add_argument("--n-episodes", type=int, default=10, help="episodes to play (default: %(default)s)")
     p.add_argument("--stochastic", action="store_true", help="sample actions instead of greedy ones")
     p.set_defaults(func=enjoy)
 
@@ -113,21 +195,36 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
         "--n-samples",
         type=int,
         default=None,
-        help="agent decisions recorded for cloning (default: the config's `distill` entry, else 20000)",
+        help="agent decisions recorded for cloning (default: the config's distill entry, else 20000)",
     )
     p.add_argument("--dagger", type=int, default=None, help="DAgger rounds (default: the config's, else 0)")
-    p.add_argument("--eval-episodes", type=int, default=100)
-    p.add_argument("-P", "--progress", action="store_true")
+    p.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=100,
+        help="episodes evaluating the decentralized agents (default: %(default)s)",
+    )
+    p.add_argument("-P", "--progress", action="store_true", help="show a progress bar")
     p.set_defaults(func=distill_command)
 
     p = commands.add_parser("plot", help="learning curves of the runs in a log folder (+ matrix heatmaps)")
-    p.add_argument("-f", "--log-folder", default="logs")
-    p.add_argument("--algo", nargs="*", default=None)
-    p.add_argument("--env", nargs="*", default=None)
-    p.add_argument("-x", default="real_steps", choices=["real_steps", "timesteps"])
-    p.add_argument("-y", default="results", choices=["results", "matrix_scores"])
+    p.add_argument("-f", "--log-folder", default="logs", help="folder of the runs (default: %(default)s)")
+    p.add_argument("--algo", nargs="*", default=None, help="only these algorithms (default: all)")
+    p.add_argument("--env", nargs="*", default=None, help="only these env ids (default: all)")
+    p.add_argument(
+        "-x",
+        default="real_steps",
+        choices=["real_steps", "timesteps"],
+        help="x axis: real env steps or SB3 timesteps (sub-steps) (default: %(default)s)",
+    )
+    p.add_argument(
+        "-y",
+        default="results",
+        choices=["results", "matrix_scores"],
+        help="y axis: team return or exact matrix-game score (default: %(default)s)",
+    )
     p.add_argument("-o", "--output", default=None, help="PNG path (default: <log-folder>/learning_curves.png)")
     p.add_argument("--matrix", action="store_true", help="also draw the joint policy of the latest run")
-    p.add_argument("--exp-id", type=int, default=0)
+    p.add_argument("--exp-id", type=int, default=0, help="run number for --matrix (0: the latest)")
     p.set_defaults(func=plot)
     return parser

@@ -74,6 +74,9 @@ def _submodules(package: str) -> list[str]:
     return sorted(n for n in names if not n.startswith("_") and n not in ("all_modules", "utils"))
 
 
+_RENAMES_WARNED: set[tuple[str, str]] = set()
+
+
 def _module_env(package: str, prefix: str) -> Callable[..., ParallelEnv]:
     """``build(name)``: ``<package>.<name>.parallel_env(**kwargs)``, with versions matched loosely."""
 
@@ -88,10 +91,15 @@ def _module_env(package: str, prefix: str) -> Callable[..., ParallelEnv]:
             other = _other_version(package, name)
             if other is None:
                 raise UnknownTaskError(name) from exc
-            warnings.warn(
-                f"{package} has {other}, not {name} (renamed in a newer {package}): building {prefix}/{other}.",
-                stacklevel=3,
-            )
+            if (package, name) not in _RENAMES_WARNED:  # once per process, not once per env built
+                _RENAMES_WARNED.add((package, name))
+                newer = int(other.rpartition("_v")[2]) > int(name.rpartition("_v")[2])
+                installed = "a newer" if newer else "an older"
+                warnings.warn(
+                    f"{prefix}/{name} is named {other} in the installed ({installed}) {package}: "
+                    f"building {prefix}/{other}.",
+                    stacklevel=3,
+                )
             module = importlib.import_module(f"{package}.{other}")
         if not hasattr(module, "parallel_env"):
             raise ValueError(f"{package}.{name} has no parallel_env(); use an env module such as simple_spread_v3.")
@@ -161,7 +169,14 @@ def _mamujoco(task: str, **kwargs: Any) -> ParallelEnv:
         raise UnknownTaskError(task)
     from gymnasium_robotics import mamujoco_v1
 
-    return mamujoco_v1.parallel_env(robot, agent_conf, **kwargs)
+    try:
+        return mamujoco_v1.parallel_env(robot, agent_conf, **kwargs)
+    except NotImplementedError as exc:  # gymnasium-robotics' "Custom env not implemented!": an unknown robot
+        raise UnknownTaskError(task) from exc
+    except Exception as exc:  # and a bare Exception for a partition the robot does not have
+        if "UNKNOWN partitioning" in str(exc):
+            raise UnknownTaskError(task) from exc
+        raise
 
 
 def _mamujoco_tasks() -> list[str]:

@@ -54,17 +54,28 @@ def registered_ids() -> list[str]:
 def make(env_id: str, **kwargs: Any) -> ParallelEnv:
     """Build a registered environment, or one of a family (:mod:`seqmarl.envs.families`).
 
-    :param env_id: a registered id (see :func:`registered_ids`) or ``"<family>/<task>"``, e.g.
-        ``"mpe2/simple_spread_v3"``, ``"lbf/Foraging-8x8-2p-3f-v3"``, ``"vmas/balance"``.
+    :param env_id: a registered id (see :func:`registered_ids`), ``"<family>/<task>"``, e.g.
+        ``"mpe2/simple_spread_v3"``, ``"lbf/Foraging-8x8-2p-3f-v3"``, ``"vmas/balance"``, or an
+        import path ``package.module:factory`` of a function returning a PettingZoo env (an AEC
+        env is converted with PettingZoo's ``aec_to_parallel``), as ``seqmarl train --env`` takes.
     :param kwargs: passed to the factory, e.g. ``episode_length=5`` or ``render_mode="ansi"``.
     :return: a fresh PettingZoo ``ParallelEnv``.
-    :raises ValueError: for an unknown id, suggesting the closest.
+    :raises ValueError: for an unknown id, suggesting the closest, or an import path that cannot be imported.
     :raises ImportError: naming the extra to install, for a family whose package is missing.
     """
     if not isinstance(env_id, str):
         raise TypeError(f"env_id must be a string such as 'matrix-multitask', got {env_id!r}.")
     if env_id in _REGISTRY:
         return _REGISTRY[env_id](**kwargs)
+    if ":" in env_id:
+        # imported here: the registry needs nothing of seqmarl's core until an import path is given
+        from seqmarl.sequential.parallel import as_parallel_env
+        from seqmarl.sequential.serialization import import_object
+
+        factory = import_object(env_id)
+        if not callable(factory):
+            raise ValueError(f"{env_id!r} is {factory!r}, not a factory (a callable returning a PettingZoo env).")
+        return as_parallel_env(factory(**kwargs))
     if env_id.partition("/")[0] in FAMILIES and "/" in env_id:
         return make_family_env(env_id, **kwargs)
     raise ValueError(_unknown_id_message(env_id, registered_ids()))

@@ -64,8 +64,11 @@ class SequentialEnv(TransformationAttributes, gym.Env):
         model.learn(20_000)
 
     :param env: a PettingZoo ``ParallelEnv`` (or ``AECEnv``, converted with ``aec_to_parallel``).
-    :param options: the transformation's :class:`~seqmarl.SequentialOptions` (acting order, team
-        reward, global state, observation mode, shared actions).
+    :param options: the transformation's :class:`~seqmarl.SequentialOptions`, all eight of them:
+        ``order`` (acting order), ``team_reward``, ``include_state`` (global state),
+        ``observation_mode`` (flat or dict), ``share_actions``, ``learners`` (a team),
+        ``others`` (what the other agents do) and ``agent_id`` (the acting agent's one-hot id);
+        see the guide page "Options and observations".
     :param check_env_contract: how strictly the env's results are checked against its declared
         agents and spaces: ``"cheap"`` (default: agents, observation shapes, dtype kinds, Discrete
         ranges), ``"full"`` (also gymnasium's ``space.contains``) or ``"off"``

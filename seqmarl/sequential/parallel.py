@@ -17,11 +17,21 @@ def as_parallel_env(env: Any) -> ParallelEnv:
     """Accept a PettingZoo ``ParallelEnv`` (returned as is) or ``AECEnv`` (converted).
 
     :raises TypeError: for anything else, saying what to pass instead.
+    :raises ValueError: for a turn-based AEC env, which PettingZoo's ``aec_to_parallel`` cannot convert.
     """
     if isinstance(env, ParallelEnv):
         return env
     if isinstance(env, AECEnv):
-        return aec_to_parallel(env)
+        try:
+            return aec_to_parallel(env)
+        except AssertionError as exc:  # PettingZoo asserts metadata["is_parallelizable"]
+            raise ValueError(
+                f"{type(env.unwrapped).__name__} is a turn-based PettingZoo AEC env (its metadata has no "
+                "is_parallelizable: True), which aec_to_parallel cannot convert: the sequential transformation "
+                "needs a ParallelEnv, where every agent acts at each step. Pass the package's parallel env "
+                "(`module.parallel_env()`), or set metadata['is_parallelizable'] = True if the env updates once "
+                "per cycle of all agents (then aec_to_parallel applies)."
+            ) from exc
     if isinstance(env, gym.Env):
         raise TypeError(
             f"{type(env).__name__} is a single-agent Gymnasium env; SequentialEnv wraps PettingZoo "

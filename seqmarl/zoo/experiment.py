@@ -64,9 +64,8 @@ def make_env(
     """
     env_kwargs = env_kwargs or {}
     try:
-        if ":" in env_id:
-            factory = import_object(env_id)
-            env = as_parallel_env(factory(**env_kwargs))
+        if ":" in env_id:  # as make() does, but the factory may take an `env_id` of its own
+            env = as_parallel_env(import_object(env_id)(**env_kwargs))
         else:
             env = make(env_id, **env_kwargs)
         for wrapper, kwargs in wrappers or []:
@@ -364,6 +363,8 @@ def run_training(
     except (ValueError, TypeError) as exc:
         train_env.close()
         raise exc if isinstance(exc, UsageError) else UsageError(str(exc)) from exc
+    # a continued model (-i) counts its sub-steps on from its own; the training env's real steps start at 0
+    start_sub_steps = int(model.num_timesteps) if flags.initial_model is not None else 0
     all_callbacks: list[BaseCallback] = [*config.callbacks, evaluation, *(callbacks or [])]
     if interruption is not None:  # first in line, so that a stop request skips the step's evaluation too
         interruption.on_request(evaluation.stop_evaluating)
@@ -401,7 +402,7 @@ def run_training(
         "algo": config.algo,
         "env": experiment.env_id,
         "seed": seed,
-        "sub_steps": int(model.num_timesteps),
+        "sub_steps": int(model.num_timesteps) - start_sub_steps,  # this run's, as real_steps
         "real_steps": evaluation.real_steps_at_end,
         "team_return_mean": None if final is None else final.mean,
         "team_return_std": None if final is None else float(np.std(final.returns)),
@@ -413,6 +414,10 @@ def run_training(
     }
     if flags.initial_model is not None:
         summary["initial_model"] = str(flags.initial_model)
+        # cumulative, over the runs that trained the model (real steps: where the model's run recorded them)
+        summary["sub_steps_total"] = int(model.num_timesteps)
+        before = _recorded_real_steps(Path(flags.initial_model), start_sub_steps)
+        summary["real_steps_total"] = None if before is None else before + evaluation.real_steps_at_end
     if isinstance(game, ExactlyScorable) and not interrupted:
         summary["matrix_score"] = exact_score(policy, game)
         summary["matrix_optimum"] = float(game.exact_optimum())
@@ -421,3 +426,24 @@ def run_training(
         policy.save(run.model_path)
         write_text(run.path / "summary.json", json.dumps(summary, indent=2))
     return TrainingResult(model, summary, evaluation)
+
+
+def _recorded_real_steps(model_path: Path, sub_steps: int) -> int | None:
+    """The real env steps that trained the model at ``model_path`` (``sub_steps`` SB3 timesteps), as
+    recorded by its run: the ``summary.json`` next to a final model, else the evaluation taken at
+    ``sub_steps`` in that folder's ``evaluations.npz``; ``None`` where neither records them."""
+    try:
+        summary = json.loads((model_path.parent / "summary.json").read_text())
+        if summary.get("sub_steps_total", summary.get("sub_steps")) == sub_steps:
+            steps = summary.get("real_steps_total", summary.get("real_steps"))
+            return None if steps is None else int(steps)
+    except (OSError, ValueError, AttributeError):
+        pass
+    try:
+        with np.load(model_path.parent / "evaluations.npz") as data:
+            matches = np.flatnonzero(np.asarray(data["timesteps"]) == sub_steps)
+            if matches.size:
+                return int(np.asarray(data["real_steps"])[matches[-1]])
+    except (OSError, ValueError, KeyError):
+        pass
+    return None

@@ -29,8 +29,10 @@ observation layout when the model is built (see :func:`inject_layout`).
 from __future__ import annotations
 
 import copy
+import difflib
 import inspect
 import os
+import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -71,7 +73,14 @@ SEQMARL_KEYS = (
 
 
 class MissingEntryError(ValueError):
-    """The YAML file has no entry for the env id (callers may fall back to ``default``)."""
+    """The YAML file has no entry for the env id (callers may fall back to ``default``).
+
+    :param known: the file's entries (``default`` excluded).
+    """
+
+    def __init__(self, message: str, known: list[str] | None = None) -> None:
+        super().__init__(message)
+        self.known = known or []
 
 
 def default_config_dir() -> Path:
@@ -208,7 +217,7 @@ def load_entry(algo: str, env_id: str, config_dir: str | Path | None = None) -> 
         raise ValueError(f"{file} must map env ids to settings, got a {type(content).__name__}.")
     if env_id not in content:
         known = sorted(k for k in content if k != "default")
-        raise MissingEntryError(f"{file} has no entry for env {env_id!r}; it has {known}.")
+        raise MissingEntryError(f"{file} has no entry for env {env_id!r}; it has {known}.", known)
     entry = copy.deepcopy(content.get("default") or {})
     entry.update(copy.deepcopy(content[env_id] or {}))
     return entry
@@ -218,10 +227,19 @@ def load_entry_or_default(algo: str, env_id: str, config_dir: str | Path | None 
     """:func:`load_entry` of ``env_id``, or of ``default`` where the file has no entry for it (as rl-zoo).
 
     :return: the key that was read (``env_id`` or ``"default"``) and the merged entry.
+    :raises ValueError: for an id without its version (``lbf/Foraging-8x8-2p-3f``) where the file
+        has the versioned entry (``lbf/Foraging-8x8-2p-3f-v3``): the family would build the latest
+        version, but train it on ``default``.
     """
     try:
         return env_id, load_entry(algo, env_id, config_dir)
-    except MissingEntryError:
+    except MissingEntryError as missing:
+        versioned = [k for k in missing.known if re.fullmatch(re.escape(env_id) + r"[-_]v\d+", k)]
+        if versioned:
+            raise ValueError(
+                f"{config_file(algo, config_dir)} has no entry for {env_id!r}, an id without its version; "
+                f"pass --env {' or '.join(versioned)} (its entry), or add an entry {env_id!r}."
+            ) from None
         return "default", load_entry(algo, "default", config_dir)
 
 
@@ -335,8 +353,21 @@ def load_config(
     accepted = accepted_arguments(algo_class) - {"env"}
     unknown = sorted(set(entry) - accepted)
     if unknown:
+        given = [key for key in unknown if key in (overrides or {})]
+        where = (
+            "given as overrides (-params)"
+            if len(given) == len(unknown)
+            else f"entry {env_id!r} of {config_file(algo, config_dir)}"
+            + (f"; {given} given as overrides (-params)" if given else "")
+        )
+        close = {
+            key: match[0]
+            for key in unknown
+            if (match := difflib.get_close_matches(key, sorted(accepted | set(SEQMARL_KEYS)), n=1, cutoff=0.7))
+        }
+        hint = "".join(f" Did you mean {match!r} for {key!r}?" for key, match in close.items())
         raise ValueError(
-            f"{algo_class.__name__} does not accept {unknown} (entry {env_id!r} of {config_file(algo, config_dir)}). "
+            f"{algo_class.__name__} does not accept {unknown} ({where}).{hint} "
             f"Remove or rename them; seqmarl's own keys are {list(SEQMARL_KEYS)}."
         )
     return ExperimentConfig(
