@@ -64,9 +64,9 @@ def test_ended_copies_and_the_episode_end_rule():
     last = stepper.step([1, 0], [dict(joint), dict(joint)])  # results come in the order of the rows
     assert [s.ended for s in last] == [True, True]
     assert [s.terminated for s in last] == [False, True]  # a time limit is a truncation
-    assert stepper.episode_steps.tolist() == [2, 2] and stepper.real_steps.tolist() == [2, 2]
+    assert stepper.episode_steps == [2, 2] and stepper.real_steps.tolist() == [2, 2]
     stepper.reset([0], [5])
-    assert stepper.episode_steps.tolist() == [0, 2] and stepper.real_steps.tolist() == [2, 2]
+    assert stepper.episode_steps == [0, 2] and stepper.real_steps.tolist() == [2, 2]
 
 
 def test_a_departed_agent_is_not_live_and_a_partial_termination_is_no_episode_end():

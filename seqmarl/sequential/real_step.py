@@ -97,7 +97,7 @@ class RealStepper:
         #: real env steps of each copy over its lifetime
         self.real_steps = np.zeros(n, dtype=np.int64)
         #: real env steps of each copy's current episode
-        self.episode_steps = np.zeros(n, dtype=np.int64)
+        self.episode_steps = [0] * n
         #: the live agents of each copy: who acts in its next round (empty before its first reset)
         self.lives: list[list[str]] = [[] for _ in range(n)]
         self._teams = options.learners is not None
@@ -191,12 +191,13 @@ class RealStepper:
                 close()
 
     def _finish(self, copies: list[int], results: list[StepResult]) -> list[RealStep]:
-        options, agents, contract = self.options, self.agents, self.contract
-        index: Any = np.asarray(copies, dtype=np.int64)
+        options, agents, contract, episode_steps = self.options, self.agents, self.contract, self.episode_steps
+        # the hot path of every rollout: a slice when every copy stepped (the common case)
+        index: Any = slice(None) if len(copies) == self.num_envs else np.asarray(copies, dtype=np.int64)
         self.real_steps[index] += 1
-        self.episode_steps[index] += 1
         steps = []
         for i, result, real_step in zip(copies, results, self.real_steps[index].tolist(), strict=True):
+            episode_steps[i] += 1
             live = live_agents(agents, result.agents, result.terminations, result.truncations)
             if contract is not None:
                 contract.check(result.agents, result.observations, live, real_step, i, result.rewards)
