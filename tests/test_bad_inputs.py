@@ -589,19 +589,8 @@ def test_the_mpe2_rename_warning_is_one_line_once_per_command_and_reads_the_righ
 
 def test_a_model_in_another_env_is_blamed_on_the_env_and_continuing_counts_both_runs(tmp_path):
     small = ["-params", "n_envs:1", "n_steps:32", "batch_size:32", "order:random"]
-    first = cli(
-        tmp_path,
-        "train",
-        "--env",
-        "tests.helpers:ToyEnv",
-        "-n",
-        "64",
-        "--eval-freq",
-        "0",
-        "--eval-episodes",
-        "1",
-        *small,
-    )
+    quick = ["train", "--env", "tests.helpers:ToyEnv", "-n", "64", "--eval-freq", "0", "--eval-episodes", "1"]
+    first = cli(tmp_path, *quick, *small)
     assert first.returncode == 0, first.stderr
     (run,) = (tmp_path / "logs" / "ppo").iterdir()
     (model,) = (p for p in run.glob("*.zip") if p.name != "best_model.zip")
@@ -621,21 +610,7 @@ def test_a_model_in_another_env_is_blamed_on_the_env_and_continuing_counts_both_
     assert "order" not in line, line
 
     # continued in its own env: this run's sub-steps and real steps, and the totals over both runs
-    again = cli(
-        tmp_path,
-        "train",
-        "--env",
-        "tests.helpers:ToyEnv",
-        "-n",
-        "64",
-        "--eval-freq",
-        "0",
-        "--eval-episodes",
-        "1",
-        "-i",
-        str(model),
-        *small,
-    )
+    again = cli(tmp_path, *quick, "-i", str(model), *small)
     assert again.returncode == 0, again.stderr
     (second,) = (p for p in (tmp_path / "logs" / "ppo").iterdir() if p != run)
     summary = json.loads((second / "summary.json").read_text())
