@@ -9,6 +9,7 @@ from typing import Any
 from .methods import METHOD_NAMES, METHODS
 from .runs import UNLABELLED
 from .stats import VERDICT_RULE
+from .tasks import TASKS
 
 
 def _estimate_cell(row: dict[str, Any] | None, label: str | None = None) -> str:
@@ -30,13 +31,15 @@ Table = tuple[list[str], list[list[str]]]
 
 
 def headline_rows(table: dict[str, Any]) -> Table:
-    """The README's table: task, budget, random, the three headline methods, the verdict (rliable CIs)."""
+    """The README's table: task, budget, random, the three headline methods, T-DQN where the suite ran
+    it (``-`` elsewhere; :class:`~seqmarl.algos.MaskableDQN` on masked tasks), the verdict (rliable CIs)."""
     header = [
         "task (evaluation)",
         "real steps",
         "random",
         "T-PPO (paper)",
         "T-PPO as shipped",
+        "T-DQN",
         "shared PPO (SuperSuit)",
         "shipped vs shared: P(improvement) [95 % CI]",
     ]
@@ -68,6 +71,7 @@ def headline_rows(table: dict[str, Any]) -> Table:
                 rand,
                 _estimate_cell(rows.get("tppo-paper")),
                 _estimate_cell(rows.get(zoo), added and (added if added == UNLABELLED else "+ " + added)),
+                _estimate_cell(rows.get("tdqn"), "masked" if name in TASKS and TASKS[name].masked else None),
                 _estimate_cell(rows.get("shared")),
                 verdict_cell,
             ]
