@@ -27,7 +27,7 @@ from seqmarl.algos.masked_dqn import MaskableReplayBufferSamples
 from seqmarl.envs import make
 from seqmarl.zoo.experiment import Experiment
 from seqmarl.zoo.hyperparams import load_config
-from tests.helpers import TOYS
+from tests.helpers import TOYS, ToyEnv
 
 ALGOS = [MaskableDQN, MaskableQRDQN]
 SMALL = {MaskableDQN: {}, MaskableQRDQN: {"policy_kwargs": {"n_quantiles": 5}}}
@@ -147,6 +147,55 @@ def test_the_buffer_keeps_each_transitions_next_state_masks():
         buffer.add(np.zeros((2, 1)), np.zeros((2, 1)), np.zeros(2), np.zeros(2), np.zeros(2), [{}, {}])
     with pytest.raises(ValueError, match=r"\(n_envs, n_actions\)"):
         buffer.set_next_action_masks(np.ones((2, 3), dtype=bool))
+
+
+def truncated_masked_toy() -> ToyEnv:
+    """Episodes of 3 real steps cut by a time limit; a0's mask at the last state (t = 3) is not the
+    reset state's (t = 0): [1, 1] against [0, 1]."""
+    return ToyEnv(
+        action_spaces={"a0": spaces.Discrete(2), "a1": spaces.Discrete(4), "a2": spaces.Discrete(4)},
+        mask_fn=lambda agent, t: [1, t % 2, 1, 0] if agent != "a0" else [t % 2, 1],
+        truncate=True,
+        episode_length=3,
+    )
+
+
+def test_the_env_hands_over_the_terminal_states_mask():
+    venv = make_sequential_vec_env(truncated_masked_toy, n_envs=1, seed=0)
+    venv.reset()
+    for sub_step in range(9):  # 3 real steps of 3 agents
+        _, _, dones, infos = venv.step(np.zeros(1, dtype=np.int64))
+        assert dones[0] == (sub_step == 8) and ("terminal_action_mask" in infos[0]) == (sub_step == 8)
+    assert infos[0]["TimeLimit.truncated"]
+    # a0 acts first in the final observation: its mask at t = 3, in the common 4-action space
+    np.testing.assert_array_equal(infos[0]["terminal_action_mask"], [True, True, False, False])
+    np.testing.assert_array_equal(venv.action_masks()[0], [False, True, False, False])  # reset: t = 0
+    single = SequentialEnv(truncated_masked_toy())
+    single.reset(seed=0)
+    for _ in range(9):
+        *_, truncated, info = single.step(0)
+    assert truncated
+    np.testing.assert_array_equal(info["terminal_action_mask"], [True, True, False, False])
+    box = SequentialEnv(TOYS["box"]())  # Box actions: no mask to hand over
+    box.reset(seed=0)
+    terminated = truncated = False
+    while not (terminated or truncated):
+        _, _, terminated, truncated, info = box.step(box.action_space.sample())
+    assert "terminal_action_mask" not in info
+
+
+def test_a_truncated_transition_keeps_the_terminal_states_mask():
+    venv = make_sequential_vec_env(truncated_masked_toy, n_envs=2, seed=0)
+    model = MaskableDQN("MlpPolicy", venv, learning_starts=10_000, buffer_size=100, seed=0)
+    model.learn(36)  # 2 episodes per copy, warm-up only
+    buffer = model.replay_buffer
+    assert isinstance(buffer, MaskableReplayBuffer)
+    ends = np.flatnonzero(buffer.dones[: buffer.pos, 0] + buffer.timeouts[: buffer.pos, 0])
+    assert len(ends) == 2 and buffer.timeouts[ends, 0].all()  # SB3 bootstraps them (handle_timeout_termination)
+    for row in ends:
+        np.testing.assert_array_equal(buffer.next_action_masks[row], [[True, True, False, False]] * 2)
+    # the sub-step before an end: its next state is the last round's third agent at t = 2
+    np.testing.assert_array_equal(buffer.next_action_masks[ends[0] - 1], [[True, False, True, False]] * 2)
 
 
 def test_dict_observations_build_the_dict_buffer():

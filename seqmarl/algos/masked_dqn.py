@@ -35,10 +35,10 @@ SB3's / sb3-contrib's, unmodified. They are to DQN what ``MaskablePPO`` is to PP
     model.learn(10_000)   # never chooses an action the acting agent does not have
 
 The next state of a transition that ends an episode is the terminal observation, but the env
-has already reset by then: its stored mask is the one the env reports after the step (the
-reset state's). That mask only enters a target when SB3 bootstraps a time-limit truncation
-(``handle_timeout_termination``); with a fixed acting order and no env mask it is exactly the
-terminal state's (the same first agent, with its own action count).
+has already reset by then and reports the reset state's masks: the stored mask is the one the
+sequential env puts beside the terminal observation (``info["terminal_action_mask"]``). It
+enters a target only when SB3 bootstraps a time-limit truncation (``handle_timeout_termination``).
+An env without that key (not seqmarl's) gives the mask it reports after the step.
 """
 
 from __future__ import annotations
@@ -395,9 +395,15 @@ class _MaskableOffPolicy(OffPolicyAlgorithm):
         dones: np.ndarray,
         infos: list[dict[str, Any]],
     ) -> None:
-        # after env.step: the env's masks are the next states' (the reset states' where an episode ended)
+        # after env.step: the env's masks are the next states', except where an episode ended and the
+        # env has reset: there the terminal state's, which the sequential env hands over in the info
         assert isinstance(replay_buffer, MaskableReplayBuffer)
-        replay_buffer.set_next_action_masks(self._env_masks())
+        masks = self._env_masks()
+        for i in np.flatnonzero(dones):
+            terminal = infos[i].get("terminal_action_mask")
+            if terminal is not None:
+                masks[i] = terminal
+        replay_buffer.set_next_action_masks(masks)
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
 

@@ -52,6 +52,19 @@ def final_observation(
     return encoder.encode(own, encoder.agent_index[agent], encoder.empty_slots(), flat_state)
 
 
+def final_action_mask(
+    encoder: SequentialEncoder, agent: str, observations: Mapping[str, Any], infos: Mapping[str, Any]
+) -> np.ndarray:
+    """Valid actions of ``agent`` in the state after the last round (the :func:`final_observation`'s).
+
+    Read from the final observation and infos by the encoder's rules, as a round's masks are;
+    the agent's own action count where the env dropped its observation.
+    """
+    if agent in observations:
+        return encoder.agent_input(agent, observations[agent], infos.get(agent))[1]
+    return encoder.actions.default_masks[encoder.agent_index[agent]].copy()
+
+
 def probe_state_space(batch: EnvBatch) -> spaces.Box | None:
     """The space of an env's ``state()`` when it declares none (e.g. MaMuJoCo): from a first call.
 
@@ -73,7 +86,8 @@ class StepOutcome(NamedTuple):
     :param rewards: team rewards (0 for copies whose round goes on), float64, shape ``(n,)``.
     :param infos: one info dict per copy (``acting_agent``; at a round's end also ``round_end``,
         ``joint_action``, ``agent_rewards``, ``agent_terminations`` (the real step's PettingZoo
-        terminations, ``{agent: bool}``), ``pettingzoo_infos``).
+        terminations, ``{agent: bool}``), ``pettingzoo_infos``; at an episode's end with Discrete
+        actions ``terminal_action_mask``, the valid actions in the final observation).
     :param ended: the copies whose episode ended (no live agent left); they need a reset.
     :param terminated: for those copies, ``terminated`` (else ``truncated``) by the episode-end rule.
     :param final_observations: for those copies, the observation after the last round.
@@ -254,6 +268,9 @@ class RoundEngine:
             outcome.terminated[i] = step.terminated
             first = self.rounds.orders[i][0]  # the first of the last round
             outcome.final_observations[i] = final_observation(enc, first, result.observations, result.state)
+            if enc.actions.default_masks.size:  # Discrete actions: the terminal state's valid actions, which
+                # a learner bootstrapping a truncation needs and the env cannot give once it has reset
+                info["terminal_action_mask"] = final_action_mask(enc, first, result.observations, result.infos or {})
             info["acting_agent"] = None
         if continuing:
             self.rounds.begin(
