@@ -65,7 +65,9 @@ def benchmarl_runs(folder: Path) -> dict[str, list[dict[str, Any]]]:
 
 def benchmarl_row(runs: list[dict[str, Any]]) -> dict[str, Any]:
     """Over seeds: the final evaluation (mean of its episodes) and the cost, as :func:`method_rows` gives seqmarl's."""
+    # a failed run (benchmarl_vmas.py records it) scores its last evaluation before the failure
     finals = [float(np.mean(r["curve"]["returns"][-1])) for r in runs]
+    failed = [r for r in runs if r.get("failure")]
     frames = {int(r["frames"]) for r in runs}
     if len(frames) != 1:
         raise ValueError(f"BenchMARL runs of different budgets {sorted(frames)}: move one budget's runs away.")
@@ -81,7 +83,9 @@ def benchmarl_row(runs: list[dict[str, Any]]) -> dict[str, Any]:
         "seed_ids": [int(r["seed"]) for r in runs],
         "real_steps": budget,
         # the process's CPU: BenchMARL's own evaluations (vectorised, a few % of its wall) and set-up included
-        "cpu_ms_per_frame": 1e3 * float(np.median([r["cpu_s"] / budget for r in runs])),
+        "cpu_ms_per_frame": 1e3 * float(np.median([r["cpu_s"] / frames_done(r) for r in runs])),
+        "failed_seeds": [int(r["seed"]) for r in failed],
+        "failures": {int(r["seed"]): r["failure"] for r in failed},
         "train_wall_ms_per_frame": 1e3 * float(np.median(training_wall)) / budget if training_wall else None,
         "versions": runs[0]["versions"],
         **seed_estimates(finals),
@@ -102,8 +106,25 @@ def seqmarl_curves(folder: Path, method: str) -> list[tuple[np.ndarray, np.ndarr
     return curves
 
 
+def frames_done(run: Mapping[str, Any]) -> int:
+    """The frames a BenchMARL run collected: its budget, or as far as it got before it failed."""
+    failure = run.get("failure")
+    return int(failure["frames_done"]) if failure else int(run["frames"])
+
+
 def benchmarl_curves(runs: list[dict[str, Any]]) -> list[tuple[np.ndarray, np.ndarray]]:
-    return [(np.asarray(r["curve"]["frames"]), np.asarray([np.mean(x) for x in r["curve"]["returns"]])) for r in runs]
+    """Every seed's curve: (frames, mean evaluation return); a failed run's last evaluation is carried
+    forward to the frames the others evaluated at, as its final score is."""
+    curves = []
+    everyone = sorted({int(f) for r in runs for f in r["curve"]["frames"]})
+    for r in runs:
+        frames = np.asarray(r["curve"]["frames"])
+        values = np.asarray([np.mean(x) for x in r["curve"]["returns"]])
+        if r.get("failure"):
+            later = np.asarray([f for f in everyone if f > frames[-1]], dtype=frames.dtype)
+            frames, values = np.r_[frames, later], np.r_[values, np.full(len(later), values[-1])]
+        curves.append((frames, values))
+    return curves
 
 
 def curve_band(curves: list[tuple[np.ndarray, np.ndarray]]) -> dict[str, list[float]]:
@@ -236,7 +257,9 @@ def _cell(row: Mapping[str, Any] | None) -> str:
         return "-"
     ci = row.get("mean_ci")
     cell = f"{row['mean']:.3g}" + (f" [{ci[0]:.3g}, {ci[1]:.3g}]" if ci else "")
-    return cell + f" ({row['seeds']} seed{'s' if row['seeds'] != 1 else ''})"
+    failed = row.get("failed_seeds")
+    failures = f", {len(failed)} diverged: their last evaluation" if failed else ""
+    return cell + f" ({row['seeds']} seed{'s' if row['seeds'] != 1 else ''}{failures})"
 
 
 def headline_rows(table: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]:

@@ -14,7 +14,10 @@ of the comparison evaluates the same way (``team_reward="mean"``).
 
 Every run writes ``<out>/<task>/<algorithm>/seed_<seed>.json``: the learning curve (frames, the
 evaluation episodes' returns), wall and CPU seconds, the versions and the configs as run; finished
-runs are skipped.
+runs are skipped. A run that fails (MAPPO's policy diverged to NaN actions on simple_spread, which
+VMAS refuses with an ``AssertionError``) is a result, not a crash of the benchmark: its JSON keeps
+the evaluations made before, ``failure`` says what and at which frame, and its final return is
+the last evaluation's (the best case for the failed run: a NaN policy cannot act).
 
 Set-up (once; see benchmarks/README.md, "BenchMARL baselines")::
 
@@ -98,15 +101,21 @@ def run_one(algorithm: str, task_name: str, seed: int, frames: int, eval_interva
             config=config,
         )
         wall, cpu = time.perf_counter(), cpu_seconds()
-        experiment.run()
+        failure: dict[str, Any] | None = None
+        try:
+            experiment.run()
+        except Exception as err:  # a diverged run is recorded, whatever BenchMARL raised
+            failure = {"error": f"{type(err).__name__}: {err}".strip(), "frames_done": int(experiment.total_frames)}
         wall, cpu = time.perf_counter() - wall, cpu_seconds() - cpu
-        (json_file,) = Path(folder).rglob("*.json")
+        (json_file,) = Path(folder).rglob("*.json")  # written at every evaluation: there after a failure too
         data = json.loads(json_file.read_text())
         timers = logged_timers(Path(folder))
     (run_data,) = (seeds for tasks in data.values() for algos in tasks.values() for seeds in algos.values())
     steps = sorted(
         (v for k, v in run_data[f"seed_{seed}"].items() if k.startswith("step_")), key=lambda v: v["step_count"]
     )
+    if not steps:  # failed before its first evaluation: nothing to score
+        raise RuntimeError(f"{algorithm} on {task_name} seed {seed} failed before any evaluation: {failure}")
     return {
         "algorithm": algorithm,
         "task": f"vmas/{task_name}",
@@ -117,6 +126,7 @@ def run_one(algorithm: str, task_name: str, seed: int, frames: int, eval_interva
             "returns": [[float(r) for r in s["return"]] for s in steps],
         },
         "final_return_mean": sum(steps[-1]["return"]) / len(steps[-1]["return"]),
+        "failure": failure,
         "wall_s": wall,
         "cpu_s": cpu,
         # BenchMARL's own wall-clock timers (seconds, summed over iterations): collection + training is
@@ -155,9 +165,11 @@ def main() -> None:
                 )
                 path.parent.mkdir(parents=True, exist_ok=True)
                 path.write_text(json.dumps(result, indent=1, default=str))
+                failed = result["failure"]
                 print(
                     f"{task:14s} {algorithm:6s} seed {seed}: return {result['final_return_mean']:.3f}, "
                     f"{result['wall_s']:.0f} s wall, {result['cpu_s']:.0f} s CPU"
+                    + (f"; FAILED at frame {failed['frames_done']:,}: {failed['error']}" if failed else "")
                 )
 
 

@@ -111,3 +111,25 @@ def test_benchmarl_runs_of_different_budgets_are_not_pooled(tmp_path):
     (tmp_path / "mappo" / "seed_1.json").write_text(json.dumps({**other, "frames": 60_000}))
     with pytest.raises(ValueError, match="different budgets"):
         report.benchmarl_row(report.benchmarl_runs(tmp_path)["mappo"])
+
+
+def test_a_diverged_benchmarl_run_scores_its_last_evaluation_and_is_marked(tmp_path):
+    _benchmarl_run(tmp_path, "mappo", 0, [0.0, 1.0, 2.0])
+    _benchmarl_run(tmp_path, "mappo", 1, [0.0, 5.0, 6.0])
+    diverged = json.loads((tmp_path / "mappo" / "seed_1.json").read_text())
+    # what benchmarl_vmas.py writes when BenchMARL raises at frame 200,000: the evaluations made before
+    diverged["curve"] = {"frames": [6_000, 150_000], "returns": [[0.0] * 10, [5.0] * 10]}
+    diverged["failure"] = {"error": "AssertionError: ", "frames_done": 200_000}
+    (tmp_path / "mappo" / "seed_1.json").write_text(json.dumps(diverged))
+    runs = report.benchmarl_runs(tmp_path)["mappo"]
+
+    row = report.benchmarl_row(runs)
+    assert row["per_seed"] == [2.0, 5.0]
+    assert row["failed_seeds"] == [1] and row["failures"][1]["frames_done"] == 200_000
+    # CPU per frame over the frames it collected: 1,200 s / 200,000 and 1,200 s / 300,000, median
+    assert row["cpu_ms_per_frame"] == pytest.approx(1e3 * (1200 / 200_000 + 1200 / 300_000) / 2)
+    assert report._cell(row).endswith("(2 seeds, 1 diverged: their last evaluation)")
+    # its curve holds its last evaluation to the end, so the band spans the whole budget
+    (frames, values), (frames_1, values_1) = report.benchmarl_curves(runs)
+    assert frames_1.tolist() == [6_000, 150_000, 300_000] and values_1.tolist() == [0.0, 5.0, 5.0]
+    assert report.curve_band([(frames, values), (frames_1, values_1)])["frames"] == [6_000, 150_000, 300_000]
