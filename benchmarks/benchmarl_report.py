@@ -84,6 +84,7 @@ def benchmarl_row(runs: list[dict[str, Any]]) -> dict[str, Any]:
         "real_steps": budget,
         # the process's CPU: BenchMARL's own evaluations (vectorised, a few % of its wall) and set-up included
         "cpu_ms_per_frame": 1e3 * float(np.median([r["cpu_s"] / frames_done(r) for r in runs])),
+        "cpu_hours": sum(r["cpu_s"] for r in runs) / 3600,  # whole processes
         "failed_seeds": [int(r["seed"]) for r in failed],
         "failures": {int(r["seed"]): r["failure"] for r in failed},
         "train_wall_ms_per_frame": 1e3 * float(np.median(training_wall)) / budget if training_wall else None,
@@ -179,10 +180,13 @@ def task_entry(task_name: str, suite_folder: Path, benchmarl_folder: Path, figur
     if suite_folder.is_dir():
         for method, row in method_rows(suite_folder, "greedy", task).items():
             if method in SEQMARL_METHODS:
+                results = [json.loads(p.read_text()) for p in (suite_folder / method).glob("*/result.json")]
                 rows[method] = {
                     **row,
                     "cpu_ms_per_frame": 1e3 * row["train_cpu_s"] / row["real_steps"] if row["train_cpu_s"] else None,
                     "train_wall_ms_per_frame": row["wall_ms_per_real_step"],
+                    # training only: the suite's evaluations are not in train_cpu_s
+                    "cpu_hours": sum(r.get("train_cpu_s", 0.0) for r in results) / 3600,
                 }
                 curves[method] = seqmarl_curves(suite_folder, method)
     for algorithm, runs in benchmarl_runs(benchmarl_folder).items():
@@ -333,8 +337,24 @@ def markdown(table: Mapping[str, Any], over_tasks: Mapping[str, Any]) -> str:
             )
         )
         lines.append("")
+    hours = cpu_hours(table)
+    lines.append(
+        f"CPU-hours of these runs: {hours['total']:.2f} ("
+        + ", ".join(f"{LABELS[m]} {h:.2f}" for m, h in hours["methods"].items())
+        + "; seqmarl's training without its evaluations, BenchMARL's whole processes)."
+    )
+    lines.append("")
     lines.append(VERDICT_RULE)
     return "\n".join(lines) + "\n"
+
+
+def cpu_hours(table: Mapping[str, Any]) -> dict[str, Any]:
+    """CPU-hours spent per method over the tasks, and in all."""
+    methods: dict[str, float] = {}
+    for entry in table.values():
+        for method, row in entry["methods"].items():
+            methods[method] = methods.get(method, 0.0) + row.get("cpu_hours", 0.0)
+    return {"methods": methods, "total": sum(methods.values())}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -358,6 +378,7 @@ def main(argv: list[str] | None = None) -> None:
     meta = {
         "command": command_line().replace("benchmarks.suite", "benchmarks.benchmarl_report"),
         "verdict_rule": VERDICT_RULE,
+        "cpu_hours": cpu_hours(table),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"meta": meta, "tasks": table, "aggregate": over_tasks}, indent=2, default=str))

@@ -100,6 +100,11 @@ def test_the_report_compares_t_ppo_with_benchmarl_at_equal_frames(tmp_path):
     assert low < 22.0 < high
     assert (tmp_path / "figures" / "benchmarl-balance.png").is_file()
     assert "| benchmarl-balance | 300,000 |" in out.with_suffix(".md").read_text()
+    # 5 T-PPO and 5 shared runs of 150 CPU s of training, 5 MAPPO processes of 1,200 s
+    hours = json.loads(out.read_text())["meta"]["cpu_hours"]
+    assert hours["methods"]["tppo"] == pytest.approx(750 / 3600)
+    assert hours["total"] == pytest.approx((750 + 750 + 6000) / 3600)
+    assert f"CPU-hours of these runs: {hours['total']:.2f}" in out.with_suffix(".md").read_text()
     cost = out.with_name("report_cost.csv").read_text().splitlines()
     assert cost[1].startswith("benchmarl-balance,0.50,") and "not reached" in cost[1]
 
