@@ -19,7 +19,7 @@ VMAS refuses with an ``AssertionError``) is a result, not a crash of the benchma
 the evaluations made before, ``failure`` says what and at which frame, and its final return is
 the last evaluation's (the best case for the failed run: a NaN policy cannot act).
 
-Set-up (once; see benchmarks/README.md, "BenchMARL baselines")::
+Set-up (once; see benchmarks/README.md, "BenchMARL's MAPPO and IPPO on VMAS")::
 
     python3.11 -m venv /work/venv-bm
     /work/venv-bm/bin/pip install torch==2.13.0 && /work/venv-bm/bin/pip install benchmarl vmas

@@ -24,3 +24,22 @@ def test_quickstart_snippets_run(tmp_path, monkeypatch):
     loaded = namespace["policy"]  # the snippet's last line loads the saved policy back
     again = loaded.predict(namespace["observations"], infos=namespace["infos"])
     assert {a: int(np.asarray(v)) for a, v in again.items()} == {a: int(v) for a, v in namespace["actions"].items()}
+
+
+def _table_rows(text: str, header_start: str) -> list[str]:
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith(header_start))
+    end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
+    return lines[start:end]
+
+
+def test_the_readme_tables_are_the_reports():
+    """The README's results tables are copies of what the benchmark reports wrote (no hand edits)."""
+    text = README.read_text()
+    results = README.parent / "benchmarks" / "results"
+    for report, header in (
+        ("suite.md", "| task (evaluation) | real steps | random |"),
+        ("benchmarl_vmas.md", "| task | frames | random |"),
+    ):
+        rows = _table_rows(text, header)
+        assert rows == _table_rows((results / report).read_text(), header), f"README's table differs from {report}"
