@@ -115,9 +115,9 @@ def frames_done(run: Mapping[str, Any]) -> int:
 
 def benchmarl_curves(runs: list[dict[str, Any]]) -> list[tuple[np.ndarray, np.ndarray]]:
     """Every seed's curve: (frames, mean evaluation return); a failed run's last evaluation is carried
-    forward to the frames the others evaluated at, as its final score is."""
+    forward to the frames the others evaluated at and to the budget, as its final score is."""
     curves = []
-    everyone = sorted({int(f) for r in runs for f in r["curve"]["frames"]})
+    everyone = sorted({int(f) for r in runs for f in r["curve"]["frames"]} | {int(r["frames"]) for r in runs})
     for r in runs:
         frames = np.asarray(r["curve"]["frames"])
         values = np.asarray([np.mean(x) for x in r["curve"]["returns"]])

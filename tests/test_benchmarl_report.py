@@ -138,3 +138,6 @@ def test_a_diverged_benchmarl_run_scores_its_last_evaluation_and_is_marked(tmp_p
     (frames, values), (frames_1, values_1) = report.benchmarl_curves(runs)
     assert frames_1.tolist() == [6_000, 150_000, 300_000] and values_1.tolist() == [0.0, 5.0, 5.0]
     assert report.curve_band([(frames, values), (frames_1, values_1)])["frames"] == [6_000, 150_000, 300_000]
+    # every seed failed: the curve still reaches the budget
+    (alone,) = report.benchmarl_curves([diverged])
+    assert alone[0].tolist() == [6_000, 150_000, 300_000] and alone[1].tolist() == [0.0, 5.0, 5.0]
