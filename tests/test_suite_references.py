@@ -87,3 +87,14 @@ def test_the_targets_table_ends_with_the_cpu_hours_spent() -> None:
     table = {"rware-2m": {"methods": {"tppo": _row(0.6)}, "target": target_entry(TARGETS["rware-2m"], [0.6], [])}}
     text = targets_table(table, {"methods": {"tppo": 1.5, "shared": 0.25}, "total": 1.75})
     assert text.rstrip().endswith("CPU-hours of these runs' training: 1.75 (T-PPO 1.50, shared PPO (SuperSuit) 0.25).")
+
+
+def test_the_notes_give_each_source_once_and_a_budget_only_where_the_paper_has_one() -> None:
+    from benchmarks.suite.tables import targets_notes
+
+    as_dicts = {task: [dataclasses.asdict(p) for p in PUBLISHED[task]] for task in ("lbf-2p-coop-1m", "lbf-2p-1m")}
+    notes = targets_notes({task: {"published": published} for task, published in as_dicts.items()})
+    table3 = [n for n in notes if "Table 3, 8x8-2p-2f-c" in n]
+    assert len(table3) == 1 and table3[0].endswith("; 20M env steps.")  # MAPPO and IPPO share the row
+    (missing,) = [n for n in notes if "not among" in n]
+    assert missing.endswith("not among the LBF tasks of EPyMARL's Table 3.")

@@ -291,7 +291,8 @@ def targets_notes(table: dict[str, Any]) -> list[str]:
             key = (p["source"], p["metric"])
             if key not in seen:
                 seen.add(key)
-                notes.append(f"Published: {p['source']}: {p['metric']}; {p['budget']}.")
+                budget = f"; {p['budget']}" if p["budget"] else ""  # a task no paper reports has none
+                notes.append(f"Published: {p['source']}: {p['metric']}{budget}.")
     return notes
 
 
