@@ -118,13 +118,23 @@ def benchmarl_curves(runs: list[dict[str, Any]]) -> list[Curve]:
     return curves
 
 
-def time_to_score(band: Mapping[str, list[float]], threshold: float, cpu_ms_per_frame: float | None) -> dict[str, Any]:
-    """The first evaluated frame where the seeds' mean reaches ``threshold``, and its CPU seconds."""
+def time_to_score(
+    band: Mapping[str, list[float]],
+    threshold: float,
+    cpu_ms_per_frame: float | None,
+    wall_ms_per_frame: float | None = None,
+) -> dict[str, Any]:
+    """The first evaluated frame where the seeds' mean reaches ``threshold``, and its CPU and training
+    wall seconds (the method's median cost per frame times the frames)."""
     target = Target(threshold, "return", "time to score")
     frame = first_reached(np.array(band["frames"]), np.array(band["mean"]), target)
     if frame is None:
-        return {"frames": None, "cpu_s": None}
-    return {"frames": frame, "cpu_s": None if cpu_ms_per_frame is None else frame * cpu_ms_per_frame / 1e3}
+        return {"frames": None, "cpu_s": None, "wall_s": None}
+    return {
+        "frames": frame,
+        "cpu_s": None if cpu_ms_per_frame is None else frame * cpu_ms_per_frame / 1e3,
+        "wall_s": None if wall_ms_per_frame is None else frame * wall_ms_per_frame / 1e3,
+    }
 
 
 def task_entry(task_name: str, suite_folder: Path, benchmarl_folder: Path, figures: Path) -> dict[str, Any]:
@@ -166,7 +176,10 @@ def task_entry(task_name: str, suite_folder: Path, benchmarl_folder: Path, figur
         entry["time_to_score"] = {
             "threshold": threshold,
             "of": f"{100 * THRESHOLD_FRACTION:.0f} % of the way from random to {LABELS[best]}'s final mean",
-            "methods": {m: time_to_score(b, threshold, rows[m].get("cpu_ms_per_frame")) for m, b in bands.items()},
+            "methods": {
+                m: time_to_score(b, threshold, rows[m].get("cpu_ms_per_frame"), rows[m].get("train_wall_ms_per_frame"))
+                for m, b in bands.items()
+            },
         }
     if bands:
         figure = plot_bands(
@@ -246,35 +259,40 @@ def headline_rows(table: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]
     return header, rows
 
 
+def _per_frame(row: Mapping[str, Any] | None) -> str:
+    """``CPU (wall)`` milliseconds per frame of a method's row, ``-`` where it has none."""
+    if not row or row.get("cpu_ms_per_frame") is None:
+        return "-"
+    wall = row.get("train_wall_ms_per_frame")
+    return f"{row['cpu_ms_per_frame']:.2f}" + ("" if wall is None else f" ({wall:.2f})")
+
+
+def _time_to_score_cell(reached: Mapping[str, Any] | None) -> str:
+    """``frames (CPU s, wall s)`` of a method's time to score."""
+    if reached is None:
+        return "-"
+    if reached["frames"] is None:
+        return "not reached"
+    costs = [f"{reached[k]:,.0f} {unit}" for k, unit in (("cpu_s", "CPU s"), ("wall_s", "wall s")) if reached.get(k)]
+    return f"{reached['frames']:,}" + (f" ({', '.join(costs)})" if costs else "")
+
+
 def cost_rows(table: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]:
-    """CPU milliseconds per frame (median over seeds) and the frames (CPU seconds) to 90 % of the best
-    final score, per method."""
+    """CPU (training wall) milliseconds per frame, medians over seeds, and the frames (CPU and wall
+    seconds) to 90 % of the best final score, per method."""
     methods = [*SEQMARL_METHODS, *BENCHMARL_METHODS]
     header = [
         "task",
-        *(f"{LABELS[m]}: CPU ms / frame" for m in methods),
-        *(f"{LABELS[m]}: frames (CPU s) to {100 * THRESHOLD_FRACTION:.0f} % of the best" for m in methods),
+        *(f"{LABELS[m]}: ms / frame, CPU (wall)" for m in methods),
+        *(f"{LABELS[m]}: frames to {100 * THRESHOLD_FRACTION:.0f} % of the best (CPU s, wall s)" for m in methods),
     ]
     rows = []
     for name, entry in table.items():
         found = entry["methods"]
-        cpu = [
-            "-" if found.get(m, {}).get("cpu_ms_per_frame") is None else f"{found[m]['cpu_ms_per_frame']:.2f}"
-            for m in methods
-        ]
         reached = entry.get("time_to_score", {}).get("methods", {})
-        frames = [
-            "-"
-            if m not in reached
-            else (
-                "not reached"
-                if reached[m]["frames"] is None
-                else f"{reached[m]['frames']:,}"
-                + ("" if reached[m]["cpu_s"] is None else f" ({reached[m]['cpu_s']:,.0f} s)")
-            )
-            for m in methods
-        ]
-        rows.append([name, *cpu, *frames])
+        rows.append(
+            [name, *(_per_frame(found.get(m)) for m in methods), *(_time_to_score_cell(reached.get(m)) for m in methods)]
+        )
     return header, rows
 
 

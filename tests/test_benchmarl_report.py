@@ -92,7 +92,8 @@ def test_the_report_compares_t_ppo_with_benchmarl_at_equal_frames(tmp_path):
     # seed mean passes at its end (17 at 150,000 frames), MAPPO (12) and the shared route never
     assert entry["time_to_score"]["threshold"] == pytest.approx(19.3)
     reached = entry["time_to_score"]["methods"]
-    assert reached["tppo"] == {"frames": 300_000, "cpu_s": pytest.approx(150.0)}
+    # T-PPO's 150 CPU s and 300 wall s of training over 300,000 frames
+    assert reached["tppo"] == {"frames": 300_000, "cpu_s": pytest.approx(150.0), "wall_s": pytest.approx(300.0)}
     assert reached["mappo"]["frames"] is None and reached["shared"]["frames"] is None
     # the final evaluation is the curve's last point, once
     assert entry["curves"]["tppo"]["frames"] == [0, 150_000, 300_000]
@@ -107,8 +108,9 @@ def test_the_report_compares_t_ppo_with_benchmarl_at_equal_frames(tmp_path):
     assert hours["total"] == pytest.approx((750 + 750 + 6000) / 3600)
     assert f"CPU-hours of these runs: {hours['total']:.2f}" in out.with_suffix(".md").read_text()
     cost = out.with_name("report_cost.csv").read_text().splitlines()
-    assert cost[1].startswith("benchmarl-balance,0.50,") and "not reached" in cost[1]
-    assert '"300,000 (150 s)"' in cost[1]
+    # CPU (wall) ms per frame: T-PPO 0.50 (1.00); MAPPO's process 4.00, its collection + training 4.00
+    assert cost[1].startswith("benchmarl-balance,0.50 (1.00),") and ",4.00 (4.00)," in cost[1]
+    assert "not reached" in cost[1] and '"300,000 (150 CPU s, 300 wall s)"' in cost[1]
 
 
 def test_benchmarl_runs_of_different_budgets_are_not_pooled(tmp_path):
