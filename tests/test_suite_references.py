@@ -77,7 +77,10 @@ def test_the_targets_table_says_whether_each_target_was_met_beside_the_published
     met, reached, published = header.index("met"), header.index("seed-mean curve first reached it at"), -1
     assert lines[0][met] == "**yes** (0.95)" and lines[0][reached] == "- (no curves)"
     assert lines[1][met] == "no (0.6)" and lines[1][reached] == "never"
-    assert lines[0][published] == "MAPPO 1.00 ± 0.00, IPPO 1.00 ± 0.00 (20M env steps; EPyMARL, Table 3)"
+    assert lines[0][published] == (
+        "MAPPO 1.00 ± 0.00, IPPO 1.00 ± 0.00 (20M env steps; EPyMARL, Table 3); "
+        "average over training: MAPPO 0.95 ± 0.01, IPPO 0.94 ± 0.02 (20M env steps; EPyMARL, Table 6)"
+    )
     assert lines[1][published] == "-"
 
 
@@ -96,5 +99,7 @@ def test_the_notes_give_each_source_once_and_a_budget_only_where_the_paper_has_o
     notes = targets_notes({task: {"published": published} for task, published in as_dicts.items()})
     table3 = [n for n in notes if "Table 3, 8x8-2p-2f-c" in n]
     assert len(table3) == 1 and table3[0].endswith("; 20M env steps.")  # MAPPO and IPPO share the row
+    (table6,) = [n for n in notes if "Table 6, 8x8-2p-2f-c" in n]
+    assert "average return over training" in table6
     (missing,) = [n for n in notes if "not among" in n]
     assert missing.endswith("not among the LBF tasks of EPyMARL's Table 3.")

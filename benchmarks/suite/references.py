@@ -22,6 +22,9 @@ EPYMARL = (
 #: the highest seed-mean return over the 41 evaluations of training (100 episodes each; actor-critic
 #: methods sample their actions), its mean and 95 % CI over 5 seeds; parameter sharing
 EPYMARL_MAXIMUM = "maximum return over training's 41 evaluations (100 sampled episodes each), 5 seeds, ± 95 % CI"
+#: its Table 6 (section 4.4, "average returns"): the mean over all 41 evaluations, so it counts how
+#: early a method learns as well as where it ends
+EPYMARL_AVERAGE = "average return over training's 41 evaluations (100 sampled episodes each), 5 seeds, ± 95 % CI"
 JAXMARL = "Rutherford et al., JaxMARL: Multi-Agent RL Environments and Algorithms in JAX, arXiv:2311.10090v5"
 PAPER = "the sequential-transformation paper (its Fig. 6)"
 
@@ -38,6 +41,8 @@ class Published:
     :param metric: what the number is (how it is computed from the evaluations).
     :param source: the paper, and where in it.
     :param cite: the short citation of the tables (``"EPyMARL, Table 3"``).
+    :param label: what a table cell calls the number where it is not the headline one
+        (``"average over training"``); empty for the headline.
     """
 
     method: str
@@ -47,6 +52,7 @@ class Published:
     metric: str
     source: str
     cite: str
+    label: str = ""
 
     def cell(self) -> str:
         """``"MAPPO 1.00 ± 0.00"`` (``"MAPPO: curve only"`` without a number)."""
@@ -101,11 +107,23 @@ def epymarl_table3(method: str, value: float, spread: str, budget: str, row: str
     return Published(method, value, spread, budget, EPYMARL_MAXIMUM, f"{EPYMARL}, Table 3, {row}", "EPyMARL, Table 3")
 
 
-#: the best published numbers for the long runs' tasks (EPyMARL's Table 3: parameter sharing)
+def epymarl_table6(method: str, value: float, spread: str, budget: str, row: str) -> Published:
+    """An average return over training of EPyMARL's Table 6 (parameter sharing): how early it learns."""
+    return Published(
+        method, value, spread, budget, EPYMARL_AVERAGE, f"{EPYMARL}, Table 6, {row}", "EPyMARL, Table 6",
+        "average over training",
+    )  # fmt: skip
+
+
+#: the best published numbers for the long runs' tasks (EPyMARL's Table 3: parameter sharing), and
+#: EPyMARL's averages over training (Table 6) beside them: a best point of 20M-40M steps says
+#: nothing of when it was reached, the average says whether most of training was spent near it
 PUBLISHED: dict[str, tuple[Published, ...]] = {
     "lbf-2p-coop-1m": (
         epymarl_table3("MAPPO", 1.00, "± 0.00", "20M env steps", "8x8-2p-2f-c"),
         epymarl_table3("IPPO", 1.00, "± 0.00", "20M env steps", "8x8-2p-2f-c"),
+        epymarl_table6("MAPPO", 0.95, "± 0.01", "20M env steps", "8x8-2p-2f-c"),
+        epymarl_table6("IPPO", 0.94, "± 0.02", "20M env steps", "8x8-2p-2f-c"),
     ),
     "lbf-2p-1m": (
         Published(
@@ -116,6 +134,8 @@ PUBLISHED: dict[str, tuple[Published, ...]] = {
     "rware-2m": (
         epymarl_table3("MAPPO", 21.16, "± 1.50", "40M env steps", "Tiny 2p"),
         epymarl_table3("IPPO", 20.22, "± 1.76", "40M env steps", "Tiny 2p"),
+        epymarl_table6("MAPPO", 15.42, "± 1.20", "40M env steps", "Tiny 2p"),
+        epymarl_table6("IPPO", 12.63, "± 1.38", "40M env steps", "Tiny 2p"),
     ),
     "smax-2s3z-1m": (
         Published(

@@ -218,12 +218,18 @@ def print_table(table: dict[str, Any]) -> None:
 
 
 def _published_cell(published: list[dict[str, Any]]) -> str:
-    """``"MAPPO 1.00 ± 0.00, IPPO 1.00 ± 0.00 (20M env steps; EPyMARL, Table 3)"``."""
+    """``"MAPPO 1.00 ± 0.00, IPPO 1.00 ± 0.00 (20M env steps; EPyMARL, Table 3)"``, one such group per
+    table cited, a group that is not the headline number named by its label."""
     if not published:
         return "-"
-    found = [Published(**p) for p in published]
-    where = "; ".join(w for w in (found[0].budget, found[0].cite) if w)
-    return ", ".join(p.cell() for p in found) + f" ({where})"
+    groups: dict[tuple[str, str, str], list[Published]] = {}
+    for p in (Published(**p) for p in published):
+        groups.setdefault((p.label, p.budget, p.cite), []).append(p)
+    cells = []
+    for (label, budget, cite), found in groups.items():
+        where = "; ".join(w for w in (budget, cite) if w)
+        cells.append((f"{label}: " if label else "") + ", ".join(p.cell() for p in found) + f" ({where})")
+    return "; ".join(cells)
 
 
 def _variant(label: str) -> str | None:
