@@ -76,8 +76,11 @@ def benchmarl_row(runs: list[dict[str, Any]]) -> dict[str, Any]:
     if len(frames) != 1:
         raise ValueError(f"BenchMARL runs of different budgets {sorted(frames)}: move one budget's runs away.")
     (budget,) = frames
+    # per frame it collected, as the CPU: a diverged run stopped short of the budget
     training_wall = [
-        r["timers_s"]["collection_time"] + r["timers_s"]["training_time"] for r in runs if r.get("timers_s")
+        (r["timers_s"]["collection_time"] + r["timers_s"]["training_time"]) / frames_done(r)
+        for r in runs
+        if r.get("timers_s")
     ]
     return {
         "mean": float(np.mean(finals)),
@@ -91,7 +94,7 @@ def benchmarl_row(runs: list[dict[str, Any]]) -> dict[str, Any]:
         "cpu_hours": sum(r["cpu_s"] for r in runs) / 3600,  # whole processes
         "failed_seeds": [int(r["seed"]) for r in failed],
         "failures": {int(r["seed"]): r["failure"] for r in failed},
-        "train_wall_ms_per_frame": 1e3 * float(np.median(training_wall)) / budget if training_wall else None,
+        "train_wall_ms_per_frame": 1e3 * float(np.median(training_wall)) if training_wall else None,
         "versions": runs[0]["versions"],
         **seed_estimates(finals),
     }

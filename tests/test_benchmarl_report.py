@@ -137,6 +137,8 @@ def test_a_diverged_benchmarl_run_scores_its_last_evaluation_and_is_marked(tmp_p
     assert row["failed_seeds"] == [1] and row["failures"][1]["frames_done"] == 200_000
     # CPU per frame over the frames it collected: 1,200 s / 200,000 and 1,200 s / 300,000, median
     assert row["cpu_ms_per_frame"] == pytest.approx(1e3 * (1200 / 200_000 + 1200 / 300_000) / 2)
+    # and its training wall (collection + training: 1,200 s) over the same frames
+    assert row["train_wall_ms_per_frame"] == pytest.approx(1e3 * (1200 / 200_000 + 1200 / 300_000) / 2)
     assert report._cell(row).endswith("(2 seeds, 1 diverged: their last evaluation)")
     # its curve holds its last evaluation to the end, so the band spans the whole budget
     (frames, values), (frames_1, values_1) = report.benchmarl_curves(runs)
