@@ -41,3 +41,17 @@ def test_tdqn_column_shows_runs_and_dash_elsewhere() -> None:
     assert smax[column] == "1.3 [1.2, 1.4], 40 % won (3 seeds) (masked)"
     assert spread[column] == "-"
     assert all(len(line) == len(header) for line in lines)
+
+
+def test_a_win_rate_over_fewer_seeds_than_the_return_says_over_how_many() -> None:
+    # GRF's first seeds ran before its env reported game_won: the win rate is the later seeds' only
+    grf = {**_row(1.2, seeds=2, win_rate=0.0), "win_rate_per_seed": [0.0]}
+    smax = {**_row(1.5, seeds=3, win_rate=0.5), "win_rate_per_seed": [0.4, 0.5, 0.6]}
+    table = {
+        "grf-3v1": {"methods": {"tppo": grf}, "random": 1.1, "labels": {"tppo": "T-PPO"}},
+        "smax-3m": {"methods": {"tppo": smax}, "random": 0.2, "labels": {"tppo": "T-PPO"}},
+    }
+    header, (grf_line, smax_line) = headline_rows(table)
+    column = header.index("T-PPO as shipped")
+    assert grf_line[column] == "1.2 [1.1, 1.3], 0 % won over 1 seed (2 seeds)"
+    assert smax_line[column] == "1.5 [1.4, 1.6], 50 % won (3 seeds)"

@@ -21,6 +21,9 @@ def _estimate_cell(row: dict[str, Any] | None, label: str | None = None) -> str:
     cell = f"{row['mean']:.3g}" + (f" [{ci[0]:.3g}, {ci[1]:.3g}]" if ci else f" ± {row['std']:.2g}")
     if row.get("win_rate") is not None:
         cell += f", {100 * row['win_rate']:.0f} % won"
+        counted = row.get("win_rate_per_seed")
+        if counted is not None and len(counted) < row["seeds"]:  # runs from before their env reported one
+            cell += f" over {len(counted)} seed{'s' if len(counted) > 1 else ''}"
     if row["seeds"] < 5:
         cell += f" ({row['seeds']} seed{'s' if row['seeds'] > 1 else ''})"
     if row.get("same_runs_as"):
