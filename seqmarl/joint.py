@@ -80,6 +80,14 @@ class JointPolicy:
     ) -> None:
         if not isinstance(model, BaseAlgorithm):
             raise TypeError(f"model must be a Stable-Baselines3 algorithm, got {type(model).__name__}.")
+        if hasattr(model.policy, "lstm_actor"):
+            # sb3-contrib's recurrent policies: predict() without the LSTM state would restart it at every
+            # sub-step, a silently different policy from the one trained
+            raise TypeError(
+                f"{type(model).__name__} has a recurrent policy, whose LSTM state JointPolicy does not carry "
+                "between sub-steps (each call would start from a fresh state): evaluate it with SB3's "
+                "evaluate_policy on the SequentialEnv, or train a feed-forward policy for JointPolicy."
+            )
         parts = sequential_parts(env) if env is not None else None
         if parts is not None:
             if options is not None or option_keywords or encoder is not None:

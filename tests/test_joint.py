@@ -247,3 +247,16 @@ def test_loading_a_file_that_is_no_saved_policy_says_what_to_do(tmp_path):
     with pytest.raises(ValueError, match="cannot be saved"):
         JointPolicy(model, SequentialEnv(ToyEnv(), order=lambda live, rng: live)).save(tmp_path / "lambda.zip")
     assert not (tmp_path / "lambda.zip").exists()
+
+
+def test_a_recurrent_model_is_refused_rather_than_run_without_its_lstm_state():
+    from sb3_contrib import RecurrentPPO
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    env = SequentialEnv(ToyEnv())
+    model = RecurrentPPO("MlpLstmPolicy", env, n_steps=16, batch_size=16, seed=0, device="cpu")
+    with pytest.raises(TypeError, match="recurrent policy"):
+        JointPolicy(model, env)
+    # what the message suggests instead works: SB3's evaluation carries the LSTM state
+    mean, _ = evaluate_policy(model, env, n_eval_episodes=1)
+    assert np.isfinite(mean)
