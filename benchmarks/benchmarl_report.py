@@ -293,9 +293,8 @@ def cost_rows(table: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]:
     for name, entry in table.items():
         found = entry["methods"]
         reached = entry.get("time_to_score", {}).get("methods", {})
-        rows.append(
-            [name, *(_per_frame(found.get(m)) for m in methods), *(_time_to_score_cell(reached.get(m)) for m in methods)]
-        )
+        costs = [_per_frame(found.get(m)) for m in methods]
+        rows.append([name, *costs, *(_time_to_score_cell(reached.get(m)) for m in methods)])
     return header, rows
 
 
