@@ -276,7 +276,8 @@ def _time_to_score_cell(reached: Mapping[str, Any] | None) -> str:
         return "-"
     if reached["frames"] is None:
         return "not reached"
-    costs = [f"{reached[k]:,.0f} {unit}" for k, unit in (("cpu_s", "CPU s"), ("wall_s", "wall s")) if reached.get(k)]
+    units = (("cpu_s", "CPU s"), ("wall_s", "wall s"))
+    costs = [f"{reached[k]:,.0f} {unit}" for k, unit in units if reached.get(k) is not None]  # 0 s is a cost
     return f"{reached['frames']:,}" + (f" ({', '.join(costs)})" if costs else "")
 
 
