@@ -61,8 +61,10 @@ def test_train_writes_the_zoo_log_layout(trained):
     assert summary["eval_mode"] == "greedy"
     assert summary["train_wall_s"] + summary["eval_wall_s"] == pytest.approx(summary["wall_time_s"], abs=0.02)
     assert summary["eval_share"] == pytest.approx(summary["eval_wall_s"] / summary["wall_time_s"], abs=0.01)
-    assert summary["real_steps_per_s"] == pytest.approx(512 / summary["train_wall_s"], rel=0.01)
-    assert summary["sub_steps_per_s"] == pytest.approx(1024 / summary["train_wall_s"], rel=0.01)
+    # train_wall_s is rounded to 0.01 s (a short run's ~0.4 s by up to 1 %): the rates agree with it up to that rounding
+    rel = 0.006 / summary["train_wall_s"] + 0.001
+    assert summary["real_steps_per_s"] == pytest.approx(512 / summary["train_wall_s"], rel=rel)
+    assert summary["sub_steps_per_s"] == pytest.approx(1024 / summary["train_wall_s"], rel=rel)
     evaluations = np.load(run_dir / "evaluations.npz")
     # every 128 real steps from the first update (after a rollout of 32 x 16 sub-steps: 256 real
     # steps; none of the untrained model), plus the final model
