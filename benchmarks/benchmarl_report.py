@@ -36,10 +36,11 @@ from benchmarks.suite.report import command_line, cpu_hours, method_rows
 from benchmarks.suite.stats import (
     VERDICT_RULE,
     aggregate,
-    normalised,
+    normalised_matrices,
     plot_aggregate,
     probability_of_improvement,
     seed_estimates,
+    seeds_text,
 )
 from benchmarks.suite.tasks import BENCHMARL_TASK_CONFIGS, TASKS
 
@@ -212,15 +213,7 @@ def aggregate_over_tasks(table: Mapping[str, Any], figures: Path) -> dict[str, A
             "left_out": left_out,
             "note": "fewer than two methods with runs on every task above random",
         }
-    seeds = min(len(table[t]["methods"][m]["per_seed"]) for t in tasks for m in methods)
-    matrices = {}
-    for method in methods:
-        columns = []
-        for name in tasks:
-            entry = table[name]
-            best = max(entry["methods"][m]["mean"] for m in methods)
-            columns.append(normalised(entry["methods"][method]["per_seed"][:seeds], entry["random"], best))
-        matrices[method] = np.stack(columns, axis=1)
+    matrices, seeds = normalised_matrices(table, tasks, methods)
     result: dict[str, Any] = {
         "tasks": tasks,
         "left_out": left_out,
@@ -228,7 +221,7 @@ def aggregate_over_tasks(table: Mapping[str, Any], figures: Path) -> dict[str, A
         "normalisation": "random 0, best method's mean 1",
         "methods": aggregate(matrices),
     }
-    title = f"VMAS, BenchMARL task configs: {len(tasks)} tasks, {seeds} seeds each"
+    title = f"VMAS, BenchMARL task configs: {len(tasks)} tasks, {seeds_text(seeds, LABELS)}"
     result["figure"] = str(plot_aggregate(matrices, LABELS, figures / "aggregate.png", title))
     return result
 
@@ -317,8 +310,8 @@ def markdown(table: Mapping[str, Any], over_tasks: Mapping[str, Any]) -> str:
         lines.append("")
     if over_tasks.get("methods"):
         lines.append(
-            f"Aggregate over {len(over_tasks['tasks'])} tasks x {over_tasks['seeds']} seeds (normalised random 0 -> "
-            "best method 1), IQM [95 % CI]: "
+            f"Aggregate over {len(over_tasks['tasks'])} tasks, {seeds_text(over_tasks['seeds'], LABELS)} "
+            "(normalised random 0 -> best method 1), IQM [95 % CI]: "
             + "; ".join(
                 f"{LABELS[m]} {v['iqm']['point']:.2f} [{v['iqm']['ci'][0]:.2f}, {v['iqm']['ci'][1]:.2f}]"
                 for m, v in over_tasks["methods"].items()

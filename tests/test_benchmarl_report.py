@@ -147,3 +147,26 @@ def test_a_diverged_benchmarl_run_scores_its_last_evaluation_and_is_marked(tmp_p
     # every seed failed: the curve still reaches the budget
     (alone,) = report.benchmarl_curves([diverged])
     assert alone[0].tolist() == [6_000, 150_000, 300_000] and alone[1].tolist() == [0.0, 5.0, 5.0]
+
+
+def test_the_aggregate_keeps_every_methods_own_seeds(tmp_path):
+    suite, benchmarl = tmp_path / "seqmarl", tmp_path / "benchmarl"
+    task = suite / "benchmarl-balance"
+    for seed in range(5):
+        _suite_run(task, "tppo", seed, 20.0 + seed, [-5.0, 15.0, 19.0])
+        if seed < 2:  # a method with fewer seeds must not cut the others' to its count
+            _suite_run(task, "shared", seed, 5.0 + seed, [-5.0, 0.0, 4.0])
+        if seed < 3:
+            _benchmarl_run(benchmarl / "balance", "mappo", seed, [-5.0, 2.0, 10.0 + seed])
+    (task / "random.json").write_text(json.dumps({"return_mean": -5.0}))
+    out = tmp_path / "report.json"
+    figures = str(tmp_path / "figures")
+    report.main(["--suite-runs", str(suite), "--benchmarl", str(benchmarl), "--out", str(out), "--figures", figures])
+    aggregate = json.loads(out.read_text())["aggregate"]
+    assert aggregate["seeds"] == {"tppo": 5, "shared": 2, "mappo": 3}
+    # normalised random -5 -> best mean (T-PPO's 22) 1: T-PPO's mean over all 5 seeds, not its first 2
+    assert aggregate["methods"]["tppo"]["mean"]["point"] == pytest.approx(1.0)
+    assert aggregate["methods"]["mappo"]["mean"]["point"] == pytest.approx((11.0 + 5.0) / 27.0)
+    assert "1 tasks, seeds: T-PPO (as shipped = paper) 5, shared PPO (SuperSuit) 2, MAPPO (BenchMARL) 3" in (
+        out.with_suffix(".md").read_text()
+    )

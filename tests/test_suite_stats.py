@@ -8,9 +8,11 @@ from benchmarks.suite import stats as suite_stats
 from benchmarks.suite.stats import (
     aggregate,
     normalised,
+    normalised_matrices,
     plot_aggregate,
     probability_of_improvement,
     seed_estimates,
+    seeds_text,
     verdict,
 )
 
@@ -60,3 +62,34 @@ def test_aggregates_over_tasks_and_their_plots(tmp_path):
     pytest.importorskip("matplotlib")
     out = plot_aggregate({"good": good, "poor": poor}, {"good": "Good", "poor": "Poor"}, tmp_path / "agg.png", "t")
     assert out.stat().st_size > 0 and (tmp_path / "agg_profiles.png").stat().st_size > 0
+
+
+def test_each_method_keeps_its_own_seeds_in_the_aggregate(tmp_path):
+    # "few" has 2 seeds on one task: the others keep their 5 (a global minimum would cut them to 2)
+    table = {
+        "a": {
+            "random": 0.0,
+            "methods": {
+                "many": {"mean": 1.0, "per_seed": [0.8, 0.9, 1.0, 1.1, 1.2]},
+                "few": {"mean": 0.5, "per_seed": [0.4, 0.5, 0.6]},
+            },
+        },
+        "b": {
+            "random": -1.0,
+            "methods": {
+                "many": {"mean": 0.0, "per_seed": [-0.2, -0.1, 0.0, 0.1, 0.2]},
+                "few": {"mean": 1.0, "per_seed": [0.9, 1.1]},
+            },
+        },
+    }
+    matrices, seeds = normalised_matrices(table, ["a", "b"], ["many", "few"])
+    assert seeds == {"many": 5, "few": 2}
+    assert matrices["many"].shape == (5, 2) and matrices["few"].shape == (2, 2)
+    # task a: random 0 -> best mean 1.0; task b: random -1 -> best mean 1.0 (a span of 2)
+    np.testing.assert_allclose(matrices["many"][:, 1], [0.4, 0.45, 0.5, 0.55, 0.6])
+    np.testing.assert_allclose(matrices["few"], [[0.4, 0.95], [0.5, 1.05]])
+    result = aggregate(matrices)  # rliable bootstraps each method's runs on their own
+    assert result["many"]["mean"]["point"] == pytest.approx(matrices["many"].mean())
+    assert result["few"]["mean"]["point"] == pytest.approx(matrices["few"].mean())
+    assert seeds_text(seeds, {"many": "Many"}) == "seeds: Many 5, few 2"
+    assert seeds_text({"x": 3, "y": 3}, {}) == "3 seeds each"

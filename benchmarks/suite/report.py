@@ -17,7 +17,15 @@ from .curves import curve_band, plot_bands, run_curves
 from .methods import METHOD_NAMES, METHODS, method_label, zoo_method
 from .references import PUBLISHED, TARGETS, target_entry
 from .runs import UNLABELLED
-from .stats import VERDICT_RULE, aggregate, normalised, plot_aggregate, probability_of_improvement, seed_estimates
+from .stats import (
+    VERDICT_RULE,
+    aggregate,
+    normalised_matrices,
+    plot_aggregate,
+    probability_of_improvement,
+    seed_estimates,
+    seeds_text,
+)
 from .tables import (
     diagnostics_rows,
     headline_rows,
@@ -287,13 +295,15 @@ def report(root: Path, out: Path, figures: Path, timing_file: Path) -> dict[str,
 
 #: the headline columns: the paper's T-PPO, T-PPO as shipped, the SB3 user's shared-policy route
 HEADLINE = ("tppo-paper", "tppo", "shared")
+HEADLINE_LABELS = {"tppo-paper": "T-PPO (paper)", "tppo": "T-PPO as shipped", "shared": "shared PPO (SuperSuit)"}
 
 
 def aggregate_over_tasks(table: dict[str, Any], figures: Path) -> dict[str, Any]:
     """rliable's aggregates of the headline methods over the tasks that have all of them.
 
     Scores are normalised per task from random (0) to the best headline method's mean (1); the
-    seeds every method has on every task (the first ``k``) make the stratified bootstrap's runs.
+    seeds a method has on every task (its first ``k``) make its stratified bootstrap's runs
+    (:func:`~benchmarks.suite.stats.normalised_matrices`).
     """
     tasks = [
         name
@@ -305,16 +315,7 @@ def aggregate_over_tasks(table: dict[str, Any], figures: Path) -> dict[str, Any]
     left_out = [name for name in table if name not in tasks]  # no paper column, no random baseline, or none above it
     if not tasks:
         return {"tasks": [], "left_out": left_out, "note": "no task has every headline method above a random baseline"}
-    seeds = min(len(table[t]["methods"][m]["per_seed"]) for t in tasks for m in HEADLINE)
-    matrices: dict[str, np.ndarray] = {}
-    for method in HEADLINE:
-        columns = []
-        for name in tasks:
-            entry = table[name]
-            best = max(entry["methods"][m]["mean"] for m in HEADLINE)
-            columns.append(normalised(entry["methods"][method]["per_seed"][:seeds], entry["random"], best))
-        matrices[method] = np.stack(columns, axis=1)
-    labels = {"tppo-paper": "T-PPO (paper)", "tppo": "T-PPO as shipped", "shared": "shared PPO (SuperSuit)"}
+    matrices, seeds = normalised_matrices(table, tasks, HEADLINE)
     result: dict[str, Any] = {
         "tasks": tasks,
         "left_out": left_out,
@@ -324,7 +325,8 @@ def aggregate_over_tasks(table: dict[str, Any], figures: Path) -> dict[str, Any]
     }
     figure = figures / "aggregate.png"
     try:
-        result["figure"] = str(plot_aggregate(matrices, labels, figure, f"{len(tasks)} tasks, {seeds} seeds each"))
+        title = f"{len(tasks)} tasks, {seeds_text(seeds, HEADLINE_LABELS)}"
+        result["figure"] = str(plot_aggregate(matrices, HEADLINE_LABELS, figure, title))
     except ImportError as exc:  # matplotlib missing where --report runs
         result["figure"] = f"none: {exc}"
     return result

@@ -153,11 +153,45 @@ def _four_metrics(scores: np.ndarray) -> np.ndarray:
     )
 
 
+def normalised_matrices(
+    table: Mapping[str, Any], tasks: Sequence[str], methods: Sequence[str]
+) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+    """Per method, its ``(seeds, tasks)`` matrix of scores normalised random 0 -> best method's mean 1.
+
+    Each method keeps every seed it has on all of ``tasks`` (its first ``k``): rliable's stratified
+    bootstrap resamples each method's runs on their own, so a method with fewer seeds must not cut
+    the others' (a global minimum would drop most of the 5-seed methods' runs for one 2-seed one).
+
+    :param table: per task, ``{"random": float, "methods": {method: {"mean", "per_seed"}}}``
+    :param tasks: the tasks to aggregate over (each with a random baseline and every method)
+    :param methods: the methods to aggregate; the best of their means sets each task's 1
+    :return: the matrices and, per method, the seeds they hold
+    """
+    seeds = {m: min(len(table[t]["methods"][m]["per_seed"]) for t in tasks) for m in methods}
+    matrices = {}
+    for method in methods:
+        columns = []
+        for name in tasks:
+            entry = table[name]
+            best = max(entry["methods"][m]["mean"] for m in methods)
+            columns.append(normalised(entry["methods"][method]["per_seed"][: seeds[method]], entry["random"], best))
+        matrices[method] = np.stack(columns, axis=1)
+    return matrices, seeds
+
+
+def seeds_text(seeds: Mapping[str, int], labels: Mapping[str, str]) -> str:
+    """``"3 seeds each"`` where every method has as many, else ``"seeds: T-PPO 5, shared 3"``."""
+    counts = set(seeds.values())
+    if len(counts) == 1:
+        return f"{counts.pop()} seeds each"
+    return "seeds: " + ", ".join(f"{labels.get(m, m)} {k}" for m, k in seeds.items())
+
+
 def aggregate(matrices: Mapping[str, np.ndarray]) -> dict[str, Any]:
     """IQM, mean, median and optimality gap over tasks, with stratified-bootstrap 95 % CIs.
 
-    :param matrices: per method, normalised scores of shape ``(seeds, tasks)`` (the same tasks and
-        seeds for every method).
+    :param matrices: per method, normalised scores of shape ``(seeds, tasks)``: the same tasks for
+        every method, each method's own seeds (rliable bootstraps each method's runs separately).
     """
     library, _ = _rliable()
 

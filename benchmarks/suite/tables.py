@@ -9,7 +9,7 @@ from typing import Any
 from .methods import METHOD_NAMES, METHODS
 from .references import Published
 from .runs import UNLABELLED
-from .stats import VERDICT_RULE
+from .stats import VERDICT_RULE, seeds_text
 from .tasks import TASKS
 
 
@@ -94,7 +94,7 @@ def headline_notes(over_tasks: dict[str, Any]) -> list[str]:
     if methods:
         notes.append(
             f"Over {len(over_tasks['tasks'])} tasks ({', '.join(over_tasks['tasks'])}; "
-            f"{over_tasks['seeds']} seeds each, normalised random 0 "
+            f"{seeds_text(over_tasks['seeds'], {})}, normalised random 0 "
             "-> best headline mean 1), IQM [95 % CI]: "
             + "; ".join(
                 f"{m}: {v['iqm']['point']:.2f} [{v['iqm']['ci'][0]:.2f}, {v['iqm']['ci'][1]:.2f}]"
