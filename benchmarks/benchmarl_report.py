@@ -36,6 +36,7 @@ from benchmarks.suite.report import command_line, cpu_hours, method_rows
 from benchmarks.suite.stats import (
     VERDICT_RULE,
     aggregate,
+    counted,
     normalised_matrices,
     plot_aggregate,
     probability_of_improvement,
@@ -221,7 +222,7 @@ def aggregate_over_tasks(table: Mapping[str, Any], figures: Path) -> dict[str, A
         "normalisation": "random 0, best method's mean 1",
         "methods": aggregate(matrices),
     }
-    title = f"VMAS, BenchMARL task configs: {len(tasks)} tasks, {seeds_text(seeds, LABELS)}"
+    title = f"VMAS, BenchMARL task configs: {counted(len(tasks), 'task')}, {seeds_text(seeds, LABELS)}"
     result["figure"] = str(plot_aggregate(matrices, LABELS, figures / "aggregate.png", title))
     return result
 
@@ -310,7 +311,7 @@ def markdown(table: Mapping[str, Any], over_tasks: Mapping[str, Any]) -> str:
         lines.append("")
     if over_tasks.get("methods"):
         lines.append(
-            f"Aggregate over {len(over_tasks['tasks'])} tasks, {seeds_text(over_tasks['seeds'], LABELS)} "
+            f"Aggregate over {counted(len(over_tasks['tasks']), 'task')}, {seeds_text(over_tasks['seeds'], LABELS)} "
             "(normalised random 0 -> best method 1), IQM [95 % CI]: "
             + "; ".join(
                 f"{LABELS[m]} {v['iqm']['point']:.2f} [{v['iqm']['ci'][0]:.2f}, {v['iqm']['ci'][1]:.2f}]"

@@ -7,6 +7,7 @@ pytest.importorskip("rliable")
 from benchmarks.suite import stats as suite_stats
 from benchmarks.suite.stats import (
     aggregate,
+    counted,
     normalised,
     normalised_matrices,
     plot_aggregate,
@@ -93,3 +94,8 @@ def test_each_method_keeps_its_own_seeds_in_the_aggregate(tmp_path):
     assert result["few"]["mean"]["point"] == pytest.approx(matrices["few"].mean())
     assert seeds_text(seeds, {"many": "Many"}) == "seeds: Many 5, few 2"
     assert seeds_text({"x": 3, "y": 3}, {}) == "3 seeds each"
+    assert seeds_text({"x": 1, "y": 1}, {}) == "1 seed each"
+
+
+def test_counted_puts_the_noun_in_the_number_of_the_count() -> None:
+    assert [counted(n, "task") for n in (0, 1, 2)] == ["0 tasks", "1 task", "2 tasks"]

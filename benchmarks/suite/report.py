@@ -20,6 +20,7 @@ from .runs import UNLABELLED
 from .stats import (
     VERDICT_RULE,
     aggregate,
+    counted,
     normalised_matrices,
     plot_aggregate,
     probability_of_improvement,
@@ -325,7 +326,7 @@ def aggregate_over_tasks(table: dict[str, Any], figures: Path) -> dict[str, Any]
     }
     figure = figures / "aggregate.png"
     try:
-        title = f"{len(tasks)} tasks, {seeds_text(seeds, HEADLINE_LABELS)}"
+        title = f"{counted(len(tasks), 'task')}, {seeds_text(seeds, HEADLINE_LABELS)}"
         result["figure"] = str(plot_aggregate(matrices, HEADLINE_LABELS, figure, title))
     except ImportError as exc:  # matplotlib missing where --report runs
         result["figure"] = f"none: {exc}"

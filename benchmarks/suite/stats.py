@@ -179,11 +179,16 @@ def normalised_matrices(
     return matrices, seeds
 
 
+def counted(number: int, noun: str) -> str:
+    """``"1 task"``, ``"3 tasks"``: a count with its noun in the right number (reports, figure titles)."""
+    return f"{number} {noun}{'' if number == 1 else 's'}"
+
+
 def seeds_text(seeds: Mapping[str, int], labels: Mapping[str, str]) -> str:
     """``"3 seeds each"`` where every method has as many, else ``"seeds: T-PPO 5, shared 3"``."""
     counts = set(seeds.values())
     if len(counts) == 1:
-        return f"{counts.pop()} seeds each"
+        return f"{counted(counts.pop(), 'seed')} each"
     return "seeds: " + ", ".join(f"{labels.get(m, m)} {k}" for m, k in seeds.items())
 
 

@@ -9,7 +9,7 @@ from typing import Any
 from .methods import METHOD_NAMES, METHODS
 from .references import Published
 from .runs import UNLABELLED
-from .stats import VERDICT_RULE, seeds_text
+from .stats import VERDICT_RULE, counted, seeds_text
 from .tasks import TASKS
 
 
@@ -21,11 +21,11 @@ def _estimate_cell(row: dict[str, Any] | None, label: str | None = None) -> str:
     cell = f"{row['mean']:.3g}" + (f" [{ci[0]:.3g}, {ci[1]:.3g}]" if ci else f" ± {row['std']:.2g}")
     if row.get("win_rate") is not None:
         cell += f", {100 * row['win_rate']:.0f} % won"
-        counted = row.get("win_rate_per_seed")
-        if counted is not None and len(counted) < row["seeds"]:  # runs from before their env reported one
-            cell += f" over {len(counted)} seed{'s' if len(counted) > 1 else ''}"
+        reported = row.get("win_rate_per_seed")
+        if reported is not None and len(reported) < row["seeds"]:  # runs from before their env reported one
+            cell += f" over {counted(len(reported), 'seed')}"
     if row["seeds"] < 5:
-        cell += f" ({row['seeds']} seed{'s' if row['seeds'] > 1 else ''})"
+        cell += f" ({counted(row['seeds'], 'seed')})"
     if row.get("same_runs_as"):
         cell = "= T-PPO as shipped"
     return cell + (f" ({label})" if label else "")
@@ -93,7 +93,7 @@ def headline_notes(over_tasks: dict[str, Any]) -> list[str]:
     methods = over_tasks.get("methods")
     if methods:
         notes.append(
-            f"Over {len(over_tasks['tasks'])} tasks ({', '.join(over_tasks['tasks'])}; "
+            f"Over {counted(len(over_tasks['tasks']), 'task')} ({', '.join(over_tasks['tasks'])}; "
             f"{seeds_text(over_tasks['seeds'], {})}, normalised random 0 "
             "-> best headline mean 1), IQM [95 % CI]: "
             + "; ".join(
@@ -157,7 +157,7 @@ def diagnostics_rows(table: dict[str, Any]) -> Table:
                 if row is not None and row["win_rate"] is not None:
                     cell += f" ({100 * row['win_rate']:.0f} % won)"
                 if row is not None:
-                    cell += f" ({row['seeds']} seed{'s' if row['seeds'] > 1 else ''})"
+                    cell += f" ({counted(row['seeds'], 'seed')})"
                 if row is not None and row.get("same_runs_as"):
                     cell = "= T-PPO as shipped"
                 if row is not None and method == "tppo" and entry.get("labels", {}).get("tppo", "T-PPO") != "T-PPO":
