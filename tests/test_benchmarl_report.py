@@ -167,6 +167,7 @@ def test_the_aggregate_keeps_every_methods_own_seeds(tmp_path):
     # normalised random -5 -> best mean (T-PPO's 22) 1: T-PPO's mean over all 5 seeds, not its first 2
     assert aggregate["methods"]["tppo"]["mean"]["point"] == pytest.approx(1.0)
     assert aggregate["methods"]["mappo"]["mean"]["point"] == pytest.approx((11.0 + 5.0) / 27.0)
-    assert "Aggregate over 1 task, seeds: T-PPO (as shipped = paper) 5, shared PPO (SuperSuit) 2, MAPPO (BenchMARL) 3" in (
-        out.with_suffix(".md").read_text()
+    aggregate_line = (
+        "Aggregate over 1 task, seeds: T-PPO (as shipped = paper) 5, shared PPO (SuperSuit) 2, MAPPO (BenchMARL) 3"
     )
+    assert aggregate_line in out.with_suffix(".md").read_text()
