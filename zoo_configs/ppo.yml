@@ -145,8 +145,14 @@ rware/rware-tiny-2ag-v2: &epymarl
   marl_gamma: 0.99
   # evaluated with sampled actions (EPyMARL's convention): the teacher's sampled actions as labels
   distill: {rollout: stochastic, n_samples: 50000, dagger_iterations: 3}
-# LBF 3p: the starting point above, each agent credited with its own reward and no agent id, as
-# the 2-player entry below; 66 sub-steps a multiple of 3, so every rollout holds whole rounds.
+  # each agent credited with its own reward (the zoo adds the buffer's callback), and no agent id:
+  # RWARE's observation starts with the observer's own position and direction, so one function
+  # serves both agents. With the agent id (the paper's T-PPO) no seed delivered a shelf in 2M real
+  # steps, with these two T-PPO delivers (benchmarks/results/long_targets.md)
+  rollout_buffer_class: seqmarl.algos.individual_credit.IndividualCreditRolloutBuffer
+  agent_id: false
+# LBF 3p: the starting point above (its credit and no agent id set again here, so that the LBF
+# entries read whole); 66 sub-steps a multiple of 3, so every rollout holds whole rounds.
 # The suite's figures: benchmarks/results/suite.md.
 lbf/Foraging-8x8-3p-3f-v3:
   <<: *epymarl
