@@ -147,8 +147,9 @@ rware/rware-tiny-2ag-v2: &epymarl
   distill: {rollout: stochastic, n_samples: 50000, dagger_iterations: 3}
   # each agent credited with its own reward (the zoo adds the buffer's callback), and no agent id:
   # RWARE's observation starts with the observer's own position and direction, so one function
-  # serves both agents. With the agent id (the paper's T-PPO) no seed delivered a shelf in 2M real
-  # steps, with these two T-PPO delivers (benchmarks/results/long_targets.md)
+  # serves both agents. With the agent id and the team reward (the paper's T-PPO): 0.1 and 0.0
+  # shelves per episode at 2M real steps (2 seeds); with these two, 3 seeds of 5 deliver, seed mean
+  # 6.92 (benchmarks/results/long_targets.md)
   rollout_buffer_class: seqmarl.algos.individual_credit.IndividualCreditRolloutBuffer
   agent_id: false
 # LBF 3p: the starting point above (its credit and no agent id set again here, so that the LBF
